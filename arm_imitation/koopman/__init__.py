@@ -1,0 +1,1 @@
+"""Koopman model parameterizations and models (pure torch; no mujoco, mcap or rerun)."""
