@@ -34,3 +34,11 @@ class CheckpointError(ArmImitationError, ValueError):
 
 class ConfigError(ArmImitationError, ValueError):
     """An invalid configuration value; the message says which field and what is allowed."""
+
+
+class DataShapeError(ArmImitationError, ValueError):
+    """An array argument with the wrong shape, dtype or mask layout; the message states what was expected."""
+
+
+class StabilityError(ArmImitationError, ValueError):
+    """A matrix that must be Schur stable (or a pair that must be stabilizable) is not, or cannot be certified."""

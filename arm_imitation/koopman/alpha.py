@@ -1,0 +1,104 @@
+"""Pre-feedback maps u = α(x, v) with exact inverses v = α⁻¹(x, u), batched over models E.
+
+- "linear":   u = v (+ u_eq if ``use_u_eq``).
+- "coupling": u = v ⊙ exp(s(x)) + h(x)                        (paper, anchored=False), or
+              u = u_eq + v ⊙ exp(s(x)) + h(x) − h(0)          (anchored=True, default),
+  with s bounded: s = s_max·tanh((ŝ(x) − ŝ(0))/s_max) ("normalized": s(0) = 0, which removes the scale
+  gauge (v, B, K, s) → (c v, B/c, c K, s − log c) of NOTES.md) or s = s_max·tanh(ŝ(x)/s_max) ("free").
+  ŝ and ĥ are the two halves of one small MLP x -> (ŝ, ĥ). s_max = None drops the tanh bound.
+u_eq (E, n_u) is a buffer (not trained), set from data with ``set_u_eq``; it is the torque at x = 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from arm_imitation.errors import ConfigError, DataShapeError
+
+from .nets import ACTIVATIONS, BatchedMLP
+
+ALPHAS = ("linear", "coupling")
+S_MODES = ("normalized", "free")
+
+
+@dataclass
+class AlphaConfig:
+    """kind: "linear" | "coupling"; hidden/activation: the (ŝ, ĥ) MLP; s_max: tanh bound on s (None:
+    unbounded); s_mode: "normalized" (s(0) = 0) | "free"; anchored: coupling with u_eq and h(x) − h(0);
+    use_u_eq: linear α adds u_eq."""
+
+    kind: str = "coupling"
+    hidden: tuple[int, ...] = (20, 20)
+    activation: str = "tanh"
+    s_max: float | None = 2.0
+    s_mode: str = "normalized"
+    anchored: bool = True
+    use_u_eq: bool = True
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.kind not in ALPHAS:
+            raise ConfigError(f"unknown alpha kind {self.kind!r}; valid: {list(ALPHAS)}")
+        if self.s_mode not in S_MODES:
+            raise ConfigError(f"unknown s_mode {self.s_mode!r}; valid: {list(S_MODES)}")
+        if self.activation not in ACTIVATIONS:
+            raise ConfigError(f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}")
+        if self.s_max is not None and not self.s_max > 0:
+            raise ConfigError(f"s_max must be > 0 or None, got {self.s_max}")
+        if any(h < 1 for h in self.hidden):
+            raise ConfigError(f"hidden widths must be >= 1, got {self.hidden}")
+
+
+def _bcast(t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """(E, d) -> (E, 1, ..., 1, d) broadcastable against ``like`` (E, ..., d)."""
+    return t.reshape(t.shape[0], *([1] * (like.dim() - 2)), t.shape[-1])
+
+
+class Alpha(nn.Module):
+    """α for E models: forward(x (E, ..., n_x), v (E, ..., n_u)) -> u (E, ..., n_u); inverse(x, u) -> v."""
+
+    def __init__(self, config: AlphaConfig, n_models: int, n_x: int, n_u: int,
+                 generators: Sequence[torch.Generator] | None = None):
+        super().__init__()
+        self.config, self.n_models, self.n_x, self.n_u = config, n_models, n_x, n_u
+        self.register_buffer("u_eq", torch.zeros(n_models, n_u, dtype=torch.float64))
+        self.net = None
+        if config.kind == "coupling":
+            self.net = BatchedMLP(n_models, [n_x, *config.hidden, 2 * n_u], config.activation, generators=generators)
+
+    def set_u_eq(self, u_eq: torch.Tensor) -> None:
+        """Set the equilibrium torque, (E, n_u) or (n_u,) (broadcast to every model)."""
+        u_eq = torch.as_tensor(u_eq, dtype=torch.float64)
+        if u_eq.shape not in ((self.n_u,), (self.n_models, self.n_u)):
+            raise DataShapeError(f"u_eq must be ({self.n_u},) or ({self.n_models}, {self.n_u}), got {tuple(u_eq.shape)}")
+        self.u_eq.copy_(u_eq.expand(self.n_models, self.n_u))
+
+    def scale_shift(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(s(x), offset(x)) each (E, ..., n_u) so that u = v ⊙ exp(s) + offset."""
+        cfg = self.config
+        if self.net is None:
+            off = _bcast(self.u_eq, x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
+            return torch.zeros(*x.shape[:-1], self.n_u, dtype=x.dtype), off.expand(*x.shape[:-1], self.n_u)
+        out = self.net(x)
+        s_hat, h = out[..., : self.n_u], out[..., self.n_u:]
+        if cfg.s_mode == "normalized" or cfg.anchored:
+            out0 = _bcast(self.net(torch.zeros(x.shape[0], 1, self.n_x, dtype=x.dtype))[:, 0], x)
+            if cfg.s_mode == "normalized":
+                s_hat = s_hat - out0[..., : self.n_u]
+            if cfg.anchored:
+                h = h - out0[..., self.n_u:] + _bcast(self.u_eq, x)
+        s = s_hat if cfg.s_max is None else cfg.s_max * torch.tanh(s_hat / cfg.s_max)
+        return s, h
+
+    def forward(self, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        s, off = self.scale_shift(x)
+        return v * torch.exp(s) + off
+
+    def inverse(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """v = (u − offset(x)) ⊙ exp(−s(x)): exact inverse of forward."""
+        s, off = self.scale_shift(x)
+        return (u - off) * torch.exp(-s)
