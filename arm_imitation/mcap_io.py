@@ -40,6 +40,7 @@ CDR float64 fields and round-trip bitwise.
 from __future__ import annotations
 
 import hashlib
+import functools
 import importlib.metadata
 import os
 import re
@@ -87,6 +88,7 @@ from arm_imitation.mcap_schema import (  # noqa: F401  (re-exported API)
 _MCAP_VERSION = importlib.metadata.version("mcap")
 
 
+@functools.lru_cache(maxsize=1)
 def _installed_version() -> str:
     try:
         return importlib.metadata.version("arm_imitation")
