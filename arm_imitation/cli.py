@@ -24,4 +24,6 @@ def train_policy_main(argv: list[str] | None = None) -> int:
 
 def rollout_policy_main(argv: list[str] | None = None) -> int:
     """`rollout-policy`: closed-loop MuJoCo rollouts of a trained policy."""
-    return _not_implemented("rollout-policy")
+    from arm_imitation import rollout_cli
+
+    return rollout_cli.main(argv)

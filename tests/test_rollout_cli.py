@@ -1,0 +1,86 @@
+"""`rollout-policy` end to end on real recorded demos and real trained runs (tiny budget)."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rerun_fixtures import read_rrd, temporal
+from rollout_fixtures import bc_run, demo_dir, m2_run
+
+from arm_imitation.rollout_cli import build_parser, main, scenario_list
+
+REQUIRED = {"nse_state", "nse_task", "path_rms_mm", "dtw_mm", "final_dist_mm", "converged", "diverged",
+            "max_torque_ratio", "wall_time_s", "sim_failed", "name", "scenario", "label", "demo"}
+
+
+def test_cli_subprocess_m2_vs_bc(tmp_path):
+    out = tmp_path / "eval"
+    env = dict(os.environ, MUJOCO_GL="egl", RERUN_TELEMETRY_ENABLED="false")
+    cmd = [sys.executable, "-m", "arm_imitation.rollout_cli", str(m2_run()), str(bc_run()),
+           "--demos", str(demo_dir().parent), "--out", str(out), "--n-perturbed", "2", "--n-pushes", "2",
+           "--extra-time", "0.5", "--threads", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "m2-coupling" in proc.stdout and "bc" in proc.stdout and "rerun " in proc.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
+    counts = {"nominal": 1, "perturbed": 2, "pushes": 2, "mismatch": 4}
+    for scen, recs in metrics["scenarios"].items():
+        assert len(recs) == 2 * counts[scen]  # two runs, one held-out demo each
+        for rec in recs:
+            assert REQUIRED <= set(rec), REQUIRED - set(rec)
+        for label in ("m2-coupling", "bc"):
+            agg = metrics["aggregate"][scen][label]
+            assert agg["n"] == counts[scen]
+            assert agg["converged"] == sum(r["converged"] for r in recs if r["label"] == label)
+    assert all("lyapunov_monotone" in r for r in metrics["scenarios"]["nominal"] if r["label"] == "m2-coupling")
+    checks = metrics["plant_check"]
+    assert set(checks) == {"m2-coupling_s0", "bc_s0"}
+    assert checks["m2-coupling_s0"]["rho_model"] is not None and checks["bc_s0"]["rho_model"] is None
+    comparison = json.loads((out / "comparison.json").read_text())
+    assert comparison["policies"] == ["m2-coupling", "bc"]
+    assert metrics["rrd"] == str(out / "rollouts.rrd")
+    entities = read_rrd(out / "rollouts.rrd")  # Rerun's own reader: every rollout has its subtree
+    for rec in metrics["scenarios"]["perturbed"]:
+        root = f"/rollouts/{rec['label']}_s0/{rec['name']}"
+        steps, times, q = temporal(entities[f"{root}/joints/q"], "Scalars:scalars")
+        assert list(steps) == list(range(rec["n_samples"])) and q.shape == (rec["n_samples"], 2)
+        np.testing.assert_allclose(times, 0.05 * steps, atol=1e-9)
+        np.testing.assert_allclose(q[0], rec["start_q"], rtol=0, atol=1e-12)
+
+
+def test_cli_errors_and_options(tmp_path, capsys):
+    assert main([str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "no config.json" in capsys.readouterr().err
+    # a held-out demo that is not the file the run was trained beside is refused
+    demos = tmp_path / "demos" / "Angle"
+    shutil.copytree(demo_dir(), demos)
+    with open(demos / "demo_2.mcap", "ab") as fh:
+        fh.write(b"\0")
+    code = main([str(m2_run()), "--demos", str(demos.parent), "--out", str(tmp_path / "o2"), "--no-rrd"])
+    assert code == 2 and "SHA-256" in capsys.readouterr().err
+    code = main([str(m2_run()), "--demos", str(tmp_path / "empty"), "--out", str(tmp_path / "o3")])
+    assert code == 2 and "--demos" in capsys.readouterr().err
+    out = tmp_path / "o4"
+    code = main([str(m2_run()), "--demos", str(demo_dir()), "--out", str(out), "--no-rrd", "--scenario", "nominal"])
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["scenarios"]) == ["nominal"] and metrics["rrd"] is None
+    assert not (out / "rollouts.rrd").exists() and not (out / "comparison.json").exists()
+    assert main(["--help"]) == 0
+
+
+def test_parser_and_scenario_selection():
+    args = build_parser().parse_args(["r", "--out", "o", "--scenario", "pushes", "--scenario", "nominal"])
+    assert scenario_list(args.scenario) == ("nominal", "pushes")
+    assert scenario_list(None) == scenario_list(["all"]) == ("nominal", "perturbed", "pushes", "mismatch")
+    assert args.n_perturbed == 20 and args.rrd is None and not args.no_rrd
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["r", "--out", "o", "--rrd", "x.rrd", "--no-rrd"])
+    assert Path(build_parser().parse_args(["r", "--out", "o", "--connect"]).connect).name == "proxy"
