@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 
 def record_demos_main(argv: list[str] | None = None) -> int:
     """`record-demos`: record expert demonstrations as MCAP files."""
@@ -12,14 +10,11 @@ def record_demos_main(argv: list[str] | None = None) -> int:
     return record.main(argv)
 
 
-def _not_implemented(verb: str) -> int:
-    print(f"{verb}: not implemented yet in this version of arm_imitation.", file=sys.stderr)
-    return 2
-
-
 def train_policy_main(argv: list[str] | None = None) -> int:
     """`train-policy`: fit M2 / BC from recorded demonstrations."""
-    return _not_implemented("train-policy")
+    from arm_imitation import train
+
+    return train.main(argv)
 
 
 def rollout_policy_main(argv: list[str] | None = None) -> int:

@@ -16,15 +16,19 @@ import torch
 
 from arm_imitation.errors import ConfigError
 
+from .lkis import LKIS, LKISConfig
 from .m1 import M1, M1Config
 from .m2 import M2, M2Config
+from .soc import SOC, SOCConfig
 
-MODELS = {"m1": (M1, M1Config), "m2": (M2, M2Config)}
+MODELS = {"m1": (M1, M1Config), "m2": (M2, M2Config), "lkis": (LKIS, LKISConfig), "soc": (SOC, SOCConfig)}
+"""Name -> (model class, config dataclass). "lkis" and "soc" are the Fig. 4 baselines (autonomous,
+like m1; LKIS needs ``freeze(X, mask)`` after training, SOC is fitted by ``fit(X, mask)``)."""
 
 
 @runtime_checkable
 class KoopmanModel(Protocol):
-    """Structural type satisfied by M1 and M2."""
+    """Structural type satisfied by M1, M2, LKIS and SOC."""
 
     name: str
     n_models: int
@@ -45,7 +49,8 @@ def config_class(name: str):
 
 
 def make_model(name: str, config) -> KoopmanModel:
-    """Build model ``name`` ("m1" | "m2") from its config dataclass or a dict of its fields."""
+    """Build model ``name`` (a key of MODELS: "m1" | "m2" | "lkis" | "soc") from its config dataclass
+    or a dict of its fields."""
     cls, cfg_cls = MODELS[name] if name in MODELS else (None, config_class(name))
     if isinstance(config, dict):
         config = cfg_cls(**config)

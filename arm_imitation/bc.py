@@ -1,0 +1,66 @@
+"""Behavioural cloning baseline: an MLP x -> u (2 hidden layers of 20, tanh), MSE loss, float64.
+
+Works in normalised units (x_n = x / x_scale, u_n = u / u_scale; see dataset.Normalizer). E
+independent models (seeds) live in one BatchedMLP; the loss is summed over models, so one backward
+trains all of them independently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.nets import ACTIVATIONS, BatchedMLP, make_generators
+
+
+@dataclass
+class BCConfig:
+    """n_models: E seeds trained at once (model e uses seed + e); hidden widths; activation."""
+
+    n_x: int = 4
+    n_u: int = 2
+    hidden: tuple[int, ...] = (20, 20)
+    activation: str = "tanh"
+    n_models: int = 1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.n_x < 1 or self.n_u < 1 or self.n_models < 1 or any(h < 1 for h in self.hidden):
+            raise ConfigError(f"BC dims must be >= 1: n_x={self.n_x}, n_u={self.n_u}, hidden={self.hidden}, "
+                              f"n_models={self.n_models}")
+        if self.activation not in ACTIVATIONS:
+            raise ConfigError(f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}")
+
+
+class BC(nn.Module):
+    """u_n = MLP(x_n): (E, ..., n_x) -> (E, ..., n_u)."""
+
+    def __init__(self, config: BCConfig):
+        super().__init__()
+        self.config = config
+        self.n_models = config.n_models
+        gens = make_generators([config.seed + e for e in range(config.n_models)])
+        self.net = BatchedMLP(config.n_models, [config.n_x, *config.hidden, config.n_u], config.activation,
+                              generators=gens)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+    def torque(self, x: torch.Tensor) -> torch.Tensor:
+        """Deployed policy, normalised units: x_n (E, P, n_x) -> u_n (E, P, n_u)."""
+        return self.net(x)
+
+    def loss_terms(self, x: torch.Tensor, u_expert: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Per-model MSE (E,): mean over samples of |u_expert − MLP(x)|², normalised units.
+
+        x (E, P, n_x) or (P, n_x); u_expert likewise with n_u.
+        """
+        if x.dim() == 2:
+            x = x.expand(self.n_models, *x.shape)
+            u_expert = u_expert.expand(self.n_models, *u_expert.shape)
+        mse = ((self.net(x) - u_expert) ** 2).sum(-1).mean(-1)
+        return {"bc": mse, "total": mse}

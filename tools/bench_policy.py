@@ -1,0 +1,45 @@
+"""Benchmark Policy.act (the deployment path) for batch sizes 1, 64 and 1024.
+
+    python tools/bench_policy.py RUN_DIR [RUN_DIR ...]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from arm_imitation.policy import load_policy  # noqa: E402
+
+
+def per_call_us(fn, reps: int) -> float:
+    fn()
+    best = float("inf")
+    for _ in range(5):  # best of 5 repeats: the least disturbed by other processes
+        t = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.perf_counter() - t) / reps)
+    return best * 1e6
+
+
+def main() -> int:
+    for run in sys.argv[1:]:
+        pol = load_policy(run)
+        q_goal = np.asarray(pol.config["plant"]["q_goal"])
+        rng = np.random.default_rng(0)
+        parts = []
+        for B in (1, 64, 1024):
+            q, qd = q_goal + 0.1 * rng.normal(size=(B, 2)), rng.normal(size=(B, 2))
+            us = per_call_us(lambda: pol.act(q, qd), max(20, 20000 // B))
+            parts.append(f"B={B}: {us:.1f} µs/call ({us / B:.2f} µs/state)")
+        print(f"{run} [{pol.method} {pol.config.get('alpha') or ''}]: " + "; ".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
