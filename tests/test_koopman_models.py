@@ -27,8 +27,8 @@ def test_make_model_by_name():
     m2 = make_model("m2", M2Config(n_models=2, n_x=3, n_u=1, n_z=5, hidden=(4,)))
     assert isinstance(m1, M1) and isinstance(m2, M2)
     assert isinstance(m1, KoopmanModel) and isinstance(m2, KoopmanModel)
-    assert config_class("m2") is M2Config and sorted(MODELS) == ["m1", "m2"]
-    with pytest.raises(ConfigError, match=r"valid: \['m1', 'm2'\]"):
+    assert config_class("m2") is M2Config and sorted(MODELS) == ["lkis", "m1", "m2", "soc"]
+    with pytest.raises(ConfigError, match=r"valid: \['lkis', 'm1', 'm2', 'soc'\]"):
         make_model("m3", {})
     with pytest.raises(ConfigError, match="M1Config"):
         make_model("m1", M2Config(n_models=1, n_x=3, n_u=1, n_z=5))

@@ -61,7 +61,7 @@ def test_projected_parameters_give_stable_A_over_scales():
 def test_fit_on_random_data_is_stable_and_monotone():
     X = _rand((3, 4, 12, 3), 0, 2.0)  # pure noise: the least-squares A is far from stable-feasible
     X[0, 0, :3] = X[0, 0, :3] * 50.0
-    model = SOC(SOCConfig(n_models=3, n_x=3, iters=300))
+    model = SOC(SOCConfig(n_models=3, n_x=3, lifting="state", iters=300))
     hist = model.fit(X)
     assert all(b <= a + 1e-12 for a, b in zip(hist, hist[1:]))
     rho = torch.linalg.eigvals(model.A()).abs().amax(-1)
@@ -81,7 +81,7 @@ def test_fit_recovers_a_feasible_system_and_fit_improves_an_infeasible_one():
     for _ in range(15):
         traj.append(traj[-1] @ A_true.T)
     X = torch.stack(traj, 1)[None]
-    model = make_model("soc", dict(n_models=1, n_x=3, ridge=0.0, iters=50))
+    model = make_model("soc", dict(n_models=1, n_x=3, lifting="state", ridge=0.0, iters=50))
     assert isinstance(model, SOC) and isinstance(model, KoopmanModel)
     model.fit(X)
     np.testing.assert_allclose(model.A()[0].numpy(), A_true.numpy(), atol=1e-8)
@@ -93,7 +93,7 @@ def test_fit_recovers_a_feasible_system_and_fit_improves_an_infeasible_one():
     for _ in range(15):
         traj.append(traj[-1] @ A_rot.T)
     X2 = torch.stack(traj, 1)[None]
-    m2 = SOC(SOCConfig(n_models=1, n_x=3, iters=400))
+    m2 = SOC(SOCConfig(n_models=1, n_x=3, lifting="state", iters=400))
     hist = m2.fit(X2)
     assert hist[-1] <= hist[0] and float(torch.linalg.eigvals(m2.A()).abs().max()) <= 1 + 1e-9
 

@@ -1,14 +1,16 @@
 """M1 (SKEL) on LASA, exactly the NOTES.md protocol: shapes × leave-one-out folds, batched training.
 
     python tools/lasa_m1_benchmark.py [--shape NAME ...] [--set single|multi|all] [--multi]
-        [--fold K ...] [--method skel] [--quick] [--epochs N] [--seed S] [--threads 2] --out DIR
+        [--fold K ...] [--method skel] [--quick] [--epochs N] [--seed S] [--workers 2] [--threads 1]
+        [--option KEY=VALUE ...] --out DIR
 
 Defaults: the 26 single shapes × 7 folds = 182 fits. Writes (atomically) into DIR:
   results.json   list, one record per fit: shape, fold (held-out demo 0-6), set, nse, pos_rmse_mm,
                  spectral_radius, train_nse, train_seconds (= the fit's batch training wall time /
                  fits in that batch), seed, epochs, batch, ...
   summary.json   aggregates per set (single / multi): median/mean/max NSE, count NSE > 1, position
-                 RMSE, per-shape median + IQR; config; total wall and CPU seconds, fits per minute
+                 RMSE, per-shape median + IQR; config; total wall and CPU seconds (workers
+                 included), fits per minute
   summary.md     the same as tables (with the authors' reference figures)
   boxplot_nse.png     Fig. 4(a) test and (b) training NSE
   trajectories.png    Fig. 3-style rollouts (held-out demo + perturbed starts) for a few shapes
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import resource
 import sys
 import time
 from pathlib import Path
@@ -32,8 +35,11 @@ import torch  # noqa: E402
 from arm_imitation import lasa  # noqa: E402
 from arm_imitation import m1_lasa as ml  # noqa: E402
 from arm_imitation import m1_lasa_bench as mb  # noqa: E402
+from arm_imitation.m1_lasa_baselines import BASELINES  # noqa: E402
 from arm_imitation.checkpoint import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
+
+mb.METHODS.update(BASELINES)
 
 SETS = {"single": lasa.SINGLE_SHAPES, "multi": lasa.MULTI_SHAPES, "all": lasa.SHAPES}
 QUICK = {"single": ("Angle", "Sine"), "multi": ("Multi_Models_1",), "all": ("Angle", "Multi_Models_1")}
@@ -52,9 +58,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, help=f"Adam epochs (default {ml.SkelConfig.epochs})")
     p.add_argument("--lr", type=float, help=f"initial learning rate (default {ml.SkelConfig.lr})")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch-size", type=int, default=ml.SkelConfig.batch_size, help="most fits per batched model")
-    p.add_argument("--threads", type=int, default=2, help="torch intra-op threads per process (default 2)")
-    p.add_argument("--workers", type=int, default=1, help="processes training batches concurrently (default 1)")
+    p.add_argument("--batch-size", type=int, default=23, help="most fits per batched model (default 23: 8 batches)")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads per process (default 1)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="processes training batches concurrently (default 2: one per core; on shared cores two "
+                        "1-thread processes were far faster than one 2-thread process)")
     p.add_argument("--option", nargs="+", default=[], metavar="KEY=VALUE",
                    help="override any field of the method's config, e.g. warmup_epochs=20 feature_init_scale=3")
     p.add_argument("--plot-shapes", nargs="*", help="shapes for trajectories.png (default: up to 6 of the run)")
@@ -74,6 +82,9 @@ def selection(args) -> tuple[list[str], list[int], int]:
     for k in folds:
         if k not in ml.FOLDS:
             raise ConfigError(f"--fold must be in {list(ml.FOLDS)}, got {k}")
+    for s in args.plot_shapes or []:
+        if s not in shapes:
+            raise ConfigError(f"--plot-shapes {s!r} is not in this run; run shapes: {shapes}")
     epochs = args.epochs if args.epochs is not None else (QUICK_EPOCHS if args.quick else ml.SkelConfig.epochs)
     return list(dict.fromkeys(shapes)), list(dict.fromkeys(folds)), epochs
 
@@ -99,9 +110,16 @@ def parse_options(config_cls, items: list[str]) -> dict:
     return out
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its finished worker processes."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def summary_markdown(summary: dict) -> str:
     lines = [f"# M1 (SKEL) on LASA — {summary['method']}", "", f"Command: `{summary['command']}`", "",
-             f"Wall {summary['wall_seconds']:.1f} s (CPU {summary['cpu_seconds']:.1f} s, {summary['threads']} threads), "
+             f"Wall {summary['wall_seconds']:.1f} s (CPU {summary['cpu_seconds']:.1f} s; {summary['workers']} worker process(es) "
+             f"× {summary['threads']} torch thread(s)), "
              f"{summary['fits']} fits, {summary['fits_per_minute']:.1f} fits/min; epochs {summary['config']['epochs']}.",
              "", f"Reference: {REFERENCE}.", "",
              "| set | fits | NSE median | NSE mean | NSE max | NSE > 1 | pos RMSE median (mm) | pos RMSE mean (mm) "
@@ -127,9 +145,7 @@ def plot_rollouts(run: mb.BenchmarkRun, folds: list, shapes: list[str], horizon:
 
     panels, dists = [], {}
     for shape in shapes:
-        i = min((i for i, f in enumerate(folds) if f.shape == shape), key=lambda i: folds[i].fold, default=None)
-        if i is None:
-            raise ConfigError(f"--plot-shapes {shape!r} is not in this run; run shapes: {sorted({f.shape for f in folds})}")
+        i = min((i for i, f in enumerate(folds) if f.shape == shape), key=lambda i: folds[i].fold)
         model, idx = next((m, idx) for m, idx in run.models if i in idx)
         sub = [folds[j] for j in idx]
         span = float(np.ptp(folds[i].test[:, :2], axis=0).max())
@@ -154,17 +170,20 @@ def main(argv=None) -> int:
         return 2
     torch.set_num_threads(args.threads)
     folds = ml.make_folds(shapes, fold_ids)
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     run = method.run(folds, cfg)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     for r in run.records:
         r["set"] = "multi" if r["shape"] in lasa.MULTI_SHAPES else "single"
     sets = {s: mb.summarize([r for r in run.records if r["set"] == s]) for s in ("single", "multi")
             if any(r["set"] == s for r in run.records)}
-    summary = {"method": args.method, "command": " ".join(["python", "tools/lasa_m1_benchmark.py", *sys.argv[1:]]),
-               "config": dataclasses.asdict(cfg), "threads": args.threads, "fits": len(folds), "wall_seconds": wall,
+    words = ["python", "tools/lasa_m1_benchmark.py", *(sys.argv[1:] if argv is None else argv)]
+    summary = {"method": args.method, "command": " ".join(words),
+               "config": dataclasses.asdict(cfg), "threads": args.threads, "workers": args.workers,
+               "fits": len(folds), "wall_seconds": wall,
                "cpu_seconds": cpu, "fits_per_minute": 60.0 * len(folds) / wall, "sets": sets,
-               "train_seconds_definition": "batch training wall time / number of fits in the batch"}
+               "train_seconds_definition": "training wall time of the fit's batch / number of fits in that batch "
+                                           "(batches run concurrently on `workers` processes; see wall_seconds)"}
     out = args.out
     atomic_write_json(out / "results.json", run.records)
     if not args.no_plots:

@@ -162,14 +162,14 @@ def main(argv=None) -> int:
     limit_threads(args.threads)
     from arm_imitation import scalability as sc
     from arm_imitation.checkpoint import atomic_write_bytes, atomic_write_json
-    from arm_imitation.errors import ArmImitationError
+    from arm_imitation.errors import ArmImitationError, ConfigError
 
     ns = list(QUICK_N if args.quick and not args.n else (args.n or DEFAULT_N))
     repeats = 1 if args.quick else args.repeats
     try:
         bad = [m for m in args.methods if m not in sc.METHODS]
         if bad or min(ns) < 2:
-            raise sc.ConfigError(f"methods must be in {list(sc.METHODS)} and n >= 2; got {args.methods}, {ns}")
+            raise ConfigError(f"methods must be in {list(sc.METHODS)} and n >= 2; got {args.methods}, {ns}")
         cfg = sc.StudyConfig(tol=args.tol, max_seconds=args.max_seconds, max_iters=args.max_iters, solver=args.solver)
     except ArmImitationError as exc:
         print(f"error: {exc}", file=sys.stderr)

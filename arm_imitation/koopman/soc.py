@@ -3,9 +3,11 @@
 S invertible, O orthogonal, C = Cᵀ with eigenvalues in [0, c_max] (c_max ≤ 1), so A is similar to
 O C and ρ(A) ≤ ‖O C‖₂ = ‖C‖₂ ≤ c_max ≤ 1 (stable in SOC's sense: ρ ≤ 1, not strictly < 1).
 
-Lifting (fixed, not learned; this is the choice documented for Fig. 4): "state" (z = x, N = n_x — a
-stable linear model of the state itself, the default) or "poly" (z = [x ; all monomials of x of
-degree 2..degree], N = n_x + #monomials); both have φ(0) = 0 and the exact left inverse [I 0].
+Lifting (fixed, not learned — the choice documented for Fig. 4): "poly" (default, z = [x ; all
+monomials of x of degree 2..degree], degree 2: N = 14 for the LASA state [pos; vel]) or "state"
+(z = x, N = n_x: a stable linear model of the state itself); both have φ(0) = 0 and the exact left
+inverse [I 0]. On the LASA protocol "poly" (degree 2) gave no NSE > 1 outlier, as the paper reports
+for SOC, and "state" gave 6 of 182 (see the helper-H report).
 
 Fit: min ‖(Y − A X) W^{1/2}‖²_F over the lifted one-step pairs, W = per-trajectory weights
 1 / (number of pairs) (the paper's ‖Y − AX‖²_F up to a constant when all trajectories have the same
@@ -39,14 +41,14 @@ LIFTINGS = ("state", "poly")
 
 @dataclass
 class SOCConfig:
-    """n_models: E; n_x: state dimension; lifting: "state" | "poly" (with ``degree`` >= 2);
+    """n_models: E; n_x: state dimension; lifting: "poly" (with ``degree`` >= 2) | "state";
     c_max: eigenvalue bound of C (0 < c_max <= 1); s_min: floor of σ_min(S)/σ_max(S);
     iters: most fast-gradient iterations; tol, patience: stop when every model's objective fell by
     less than tol (relative) over the last ``patience`` iterations; ridge: of the initial least squares."""
 
     n_models: int
     n_x: int
-    lifting: str = "state"
+    lifting: str = "poly"
     degree: int = 2
     c_max: float = 1.0
     s_min: float = 1e-6
