@@ -1,0 +1,83 @@
+"""tools/closed_loop_study.py: method-spec parsing, and a real --quick smoke (record, train, roll out)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_argv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("closed_loop_study", ROOT / "tools" / "closed_loop_study.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_parse_method_specs_map_to_train_policy_flags():
+    assert parse_method("bc") == MethodSpec("bc", "bc", ())
+    spec = parse_method("m2_linear:c1=10,n-z=12")
+    assert spec.name == "m2_linear" and spec.flags == ("--c1", "10", "--n-z", "12")
+    assert spec.slug == "m2_linear-c1=10-n-z=12"
+    job = Job("Angle", "vertical", spec, 3, 5)
+    argv = train_argv(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
+    from arm_imitation.train import build_parser, settings_from_args
+
+    s = settings_from_args(build_parser().parse_args(argv))
+    assert (s.method, s.alpha, s.c[0], s.n_z, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, (5,), 3)
+    assert s.out == Path("W/runs/vertical/Angle/m2_linear-c1=10-n-z=12/s3_f5")
+
+
+@pytest.mark.parametrize("bad", ["m3", "bc:c9=1", "m2_linear:c1", "bc:seed=2"])
+def test_parse_method_rejects_bad_specs_listing_choices(bad):
+    with pytest.raises(ConfigError, match="valid|key one of"):
+        parse_method(bad)
+
+
+def test_jobs_cover_the_full_product():
+    ms = tuple(parse_method(m) for m in ("bc", "m2_coupling"))
+    js = jobs(StudyConfig(("Angle", "Sine"), ("vertical", "table"), ms, (0, 1), (5, 6)))
+    assert len(js) == 2 * 2 * 2 * 2 * 2 == len(set(js))
+    with pytest.raises(ConfigError, match="0..6"):
+        StudyConfig(("Angle",), ("vertical",), ms, folds=(7,))
+
+
+def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
+    env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_TELEMETRY_ENABLED": "false"}
+    out, work = tmp_path / "out", tmp_path / "work"
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "closed_loop_study.py"), "--quick",
+                           "--methods", "m2_coupling", "bc", "--work", str(work), "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=170, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("results.json", "table.md", "fig4c_closed_loop_nse.png", "fig5_trajectories.png"):
+        assert (out / name).stat().st_size > 0, name
+    res = json.loads((out / "results.json").read_text())
+    assert res["meta"]["complete"] and len(res["records"]) == 2
+    for rec in res["records"]:
+        assert {"shape", "variant", "method", "seed", "fold", "train_s", "scenarios", "plant_check"} <= set(rec)
+        assert set(rec["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
+        assert rec["scenarios"]["perturbed"]["n"] == 3 and rec["scenarios"]["pushes"]["n"] == 2
+        assert {"rho_plant", "passed"} <= set(rec["plant_check"])
+        for s in rec["scenarios"].values():
+            assert 0 <= s["converged"] <= s["n"] and 0 <= s["diverged"] <= s["n"]
+    m2 = next(r for r in res["records"] if r["method"] == "m2_coupling")
+    assert m2["scenarios"]["nominal"]["lyapunov_checked"] == 1 and m2["plant_check"]["rho_model"] < 1
+    table = (out / "table.md").read_text()
+    assert "| Angle | vertical | bc |" in table and "all/m2_coupling" in table
+    # a second invocation (in-process) reuses every cached job (no retraining): records are identical
+    tool = _tool()
+    assert tool.main(["--quick", "--methods", "m2_coupling", "bc", "--work", str(work), "--out", str(out),
+                      "--no-plots"]) == 0
+    assert json.loads((out / "results.json").read_text())["records"] == res["records"]
+    assert tool.main(["--quick", "--methods", "m9", "--work", str(work), "--out", str(tmp_path / "o2")]) == 2
+    assert "valid" in capsys.readouterr().err
