@@ -68,26 +68,36 @@ def fit_seed(base_seed: int, shape: str, fold: int) -> int:
 
 @dataclass
 class SkelConfig:
-    """SKEL training. Fixed by the paper: n_z = N = 20, hidden (50, 50) ReLU, alpha_rec = 1e3,
-    eps = 1e-8, float64, Adam. Tuned here: epochs; lr, raised linearly from lr / warmup_epochs over
-    the first warmup_epochs, then cosine-annealed to lr * lr_final_ratio at the last epoch;
-    init: "lstsq" (A from one-step least squares on the initial lifting, shrunk to spectral radius
-    rho_init, mapped to (L, R) by the constructive converse) or "random" (L, R uniform in [0, 1));
-    decoder_init: "identity" (φ_L starts as the exact left inverse z ↦ z[:4], valid for |x_i| <
-    identity_offset) or "default" (PyTorch init); feature_init_scale multiplies the initial output
-    layer of φ_NN (smaller: a lifting closer to linear at the start). Execution (no effect on results): batch_size,
-    the most fits per batched model; workers, processes training batches concurrently; threads,
-    torch intra-op threads per process (None: leave the caller's setting)."""
+    """SKEL training configuration.
 
-    epochs: int = 400
-    lr: float = 3e-3
+    Fixed by the paper / NOTES.md: n_z = N = 20, hidden (50, 50) ReLU for φ_NN and φ_L,
+    alpha_rec = 1e3, eps = 1e-8, float64, Adam, loss Eq. 13 (``M1.loss``).
+    Tuned here (on subsets of the 182 LASA folds; see the benchmark report):
+      epochs, lr: Adam steps; lr rises linearly over warmup_epochs (the first full-size steps
+        otherwise throw away the least-squares start), then a cosine to lr * lr_final_ratio.
+      init: "lstsq" — A from one-step least squares Σ|φ(x̃_{t+1}) − A φ(x̃_t)|² on the initial
+        lifting, shrunk to spectral radius <= rho_init, written into (L, R) by the constructive
+        converse (M scaled to spectral norm lstsq_norm, or more if needed); "random" — the
+        authors' L, R uniform in [0, 1).
+      decoder_init: "identity" — φ_L starts as the exact left inverse z ↦ z[:4] (exact while
+        |z_i| < identity_offset), so J_RE starts (and, its gradient being 0, stays) at ~0;
+        "default" — PyTorch init.
+      feature_init_scale: multiplies φ_NN's initial output layer (larger lifted features weigh
+        more in J_SE; 10 cut the outliers from velocity-carrying starts, 0.1-0.3 made them worse).
+    Execution only (results equal up to rounding): batch_size, most fits per batched model;
+    workers, processes training batches concurrently; threads, torch intra-op threads per process
+    (None: leave the caller's setting).
+    """
+
+    epochs: int = 300
+    lr: float = 5e-4
     lr_final_ratio: float = 1e-3
-    warmup_epochs: int = 0
+    warmup_epochs: int = 20
     init: str = "lstsq"
     rho_init: float = 0.999
     lstsq_norm: float = 10.0
     decoder_init: str = "identity"
-    feature_init_scale: float = 1.0
+    feature_init_scale: float = 10.0
     identity_offset: float = 3.0
     batch_size: int = 182
     workers: int = 1
@@ -105,9 +115,9 @@ class SkelConfig:
         if self.decoder_init not in DECODER_INITS:
             raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: {list(DECODER_INITS)}")
         if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1 and self.batch_size >= 1
-                and 0 <= self.warmup_epochs < self.epochs):
+                and self.warmup_epochs >= 0):
             raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, batch_size >= 1, "
-                              f"0 <= warmup_epochs < epochs; got {self.epochs}, {self.lr}, {self.lr_final_ratio}, "
+                              f"warmup_epochs >= 0; got {self.epochs}, {self.lr}, {self.lr_final_ratio}, "
                               f"{self.batch_size}, {self.warmup_epochs}")
         if self.workers < 1 or (self.threads is not None and self.threads < 1):
             raise ConfigError(f"need workers >= 1 and threads None or >= 1; got {self.workers}, {self.threads}")
@@ -178,17 +188,23 @@ def lr_factor(epoch: int, cfg: SkelConfig) -> float:
     return cfg.lr_final_ratio + 0.5 * (1.0 - cfg.lr_final_ratio) * (1.0 + math.cos(math.pi * frac))
 
 
-def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -> tuple[M1, list[float]]:
-    """Train one batched M1 on ``folds``; returns (model, mean-per-model loss per epoch)."""
-    X, mask = pack(folds)
+def init_model(folds: Sequence[FoldData], cfg: SkelConfig, X: torch.Tensor, mask: torch.Tensor) -> M1:
+    """build_model, then the configured initialisation: φ_NN output layer × feature_init_scale,
+    φ_L per decoder_init, and (L, R) per init (least squares on the scaled initial lifting)."""
     model = build_model(folds, cfg)
-    if cfg.feature_init_scale != 1.0:
-        with torch.no_grad():
-            model.embedding.net.weights[-1].mul_(cfg.feature_init_scale)
+    with torch.no_grad():
+        model.embedding.net.weights[-1].mul_(cfg.feature_init_scale)
     if cfg.decoder_init == "identity":
         identity_decoder_init(model, cfg.identity_offset)
     if cfg.init == "lstsq":
         lstsq_init(model, X, mask, cfg.rho_init, cfg.lstsq_norm)
+    return model
+
+
+def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -> tuple[M1, list[float]]:
+    """Train one batched M1 on ``folds``; returns (model, mean-per-model loss per epoch)."""
+    X, mask = pack(folds)
+    model = init_model(folds, cfg, X, mask)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda ep: lr_factor(ep, cfg))
     history: list[float] = []

@@ -28,7 +28,7 @@ def nse_boxplots(records_by_method: Mapping[str, Sequence[dict]], clip: float = 
     Values above ``clip`` are drawn at ``clip`` (outliers clipped for visibility); each method's
     label states how many fits had NSE > clip. records: dicts with "nse" and "train_nse".
     """
-    fig, axes = plt.subplots(1, 2, figsize=(9, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), layout="constrained")
     names = list(records_by_method)
     for ax, key, label in zip(axes, ("nse", "train_nse"), ("(a) test NSE", "(b) training NSE")):
         data = [np.array([r[key] for r in records_by_method[m]]) for m in names]
@@ -52,7 +52,7 @@ def rollout_panels(panels: Sequence[dict], ncols: int = 3) -> bytes:
     """
     ncols = max(1, min(ncols, len(panels)))
     nrows = int(np.ceil(len(panels) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 3.6 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 3.6 * nrows), squeeze=False, layout="constrained")
     for ax, p in zip(axes.ravel(), panels):
         for traj in p["perturbed"]:
             ax.plot(traj[:, 0], traj[:, 1], ":", color="tab:red", lw=1.0)

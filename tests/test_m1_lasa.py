@@ -85,7 +85,7 @@ def test_bad_fold_and_shape_are_clear_errors():
     with pytest.raises(ConfigError, match="valid"):
         ml.SkelConfig(init="converse")
     with pytest.raises(ConfigError, match="skel"):
-        mb.get_method("lkis")
+        mb.get_method("dmd")
 
 
 def test_metrics_are_exact_on_known_cases():
@@ -130,6 +130,17 @@ def test_identity_decoder_is_an_exact_left_inverse():
         assert float(model.loss_terms(X, mask)["re"].abs().max()) < 1e-25
 
 
+def test_feature_init_scale_scales_the_lifting_exactly():
+    folds = ml.make_folds(["Spoon"], [1])
+    X, mask = ml.pack(folds)
+    x = X[:, :, :40]
+    with torch.no_grad():
+        z1 = ml.init_model(folds, ml.SkelConfig(feature_init_scale=1.0, init="random"), X, mask).encode(x)
+        z7 = ml.init_model(folds, ml.SkelConfig(feature_init_scale=7.0, init="random"), X, mask).encode(x)
+    torch.testing.assert_close(z7[..., :4], x, rtol=0, atol=0)  # φ(x) = [x ; ...]
+    torch.testing.assert_close(z7[..., 4:], 7.0 * z1[..., 4:], rtol=1e-12, atol=1e-12)
+
+
 def test_lstsq_init_reproduces_the_shrunk_least_squares_matrix():
     folds = ml.make_folds(["Line", "Worm"], [3])
     cfg, X, mask, model = small_model(folds)
@@ -167,6 +178,15 @@ def test_fit_is_independent_of_batching_and_deterministic():
     for key in ("nse", "train_nse", "spectral_radius"):
         assert alone[key] == pytest.approx(together[2][key], rel=1e-8, abs=1e-12)
     assert together[2]["seed"] == ml.fit_seed(0, "JShape", 1) != together[3]["seed"]
+
+
+def test_plan_batches_partitions_folds_by_length():
+    folds = ml.make_folds(["Angle", "Snake", "Line"], range(7))
+    batches = mb.plan_batches(folds, 4)
+    flat = [i for b in batches for i in b]
+    assert sorted(flat) == list(range(21)) and len(batches) == 6 and {len(b) for b in batches} <= {3, 4}
+    longest = [max(max(len(x) for x in folds[i].train) for i in b) for b in batches]
+    assert longest == sorted(longest, reverse=True)  # grouped by length: padding stays small
 
 
 def test_worker_processes_give_identical_results():
@@ -207,9 +227,10 @@ def test_cli_quick_smoke_writes_all_outputs(tmp_path):
     assert "NSE median" in (tmp_path / "summary.md").read_text()
 
 
-@pytest.mark.parametrize("argv, needle", [(["--method", "soc"], "skel"), (["--shape", "Sinus"], "Sine"),
+@pytest.mark.parametrize("argv, needle", [(["--method", "dmd"], "skel"), (["--shape", "Sinus"], "Sine"),
                                           (["--fold", "9"], "0, 1, 2"), (["--option", "epoch=3"], "warmup_epochs"),
-                                          (["--option", "lr=fast"], "float")])
+                                          (["--option", "lr=fast"], "float"), (["--plot-shapes", "Worm"], "Angle"),
+                                          (["--workers", "0"], "workers")])
 def test_cli_rejects_bad_input_and_writes_nothing(tmp_path, capsys, argv, needle):
     assert bench.main([*argv, "--quick", "--no-progress", "--out", str(tmp_path / "o")]) == 2
     assert needle in capsys.readouterr().err
