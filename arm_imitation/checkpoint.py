@@ -16,13 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import torch
 from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError
 
 SCHEMA_VERSION = 1
@@ -31,29 +31,6 @@ WEIGHTS_FILE = "policy.safetensors"
 CONFIG_FILE = "config.json"
 RESUME_WEIGHTS = "resume.safetensors"
 RESUME_FILE = "resume.json"
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically: temp file in the same directory, fsync, os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def atomic_write_json(path: str | Path, obj) -> Path:
-    """JSON (sorted keys, indent 1, no NaN) written atomically."""
-    text = json.dumps(obj, indent=1, sort_keys=True, allow_nan=False)
-    return atomic_write_bytes(path, (text + "\n").encode())
 
 
 def sha256_bytes(data: bytes) -> str:

@@ -44,11 +44,12 @@ import functools
 import importlib.metadata
 import os
 import re
-import tempfile
 from pathlib import Path
-from typing import Any, BinaryIO, Callable
+from typing import Any, BinaryIO
 
 import numpy as np
+
+from arm_imitation.atomic import atomic_write
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
@@ -94,37 +95,6 @@ def _installed_version() -> str:
         return importlib.metadata.version("arm_imitation")
     except importlib.metadata.PackageNotFoundError:
         return "unknown"
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
-    """Call ``write(stream)`` on a temp file next to ``path``, fsync, then ``os.replace`` it onto ``path``.
-
-    On any exception the temp file is deleted and ``path`` is left as it was.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        with os.fdopen(fd, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-    return path
 
 
 def _file_info(record: DemoRecord) -> dict[str, str]:

@@ -13,7 +13,6 @@ import json
 import multiprocessing
 import os
 import sys
-import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from arm_imitation.arm import VARIANTS, ArmConfig
+from arm_imitation.atomic import atomic_write_json
 from arm_imitation.augment import AUGMENT_KINDS, AugmentConfig
 from arm_imitation.errors import ArmImitationError, ConfigError, SimulationError, TorqueSaturationError
 from arm_imitation.expert import ExpertConfig
@@ -164,14 +164,6 @@ def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[Epis
     return stale
 
 
-def _write_json(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=1)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `record-demos`; returns the process exit code."""
     parser = build_parser()
@@ -201,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{len(rows)} files in {args.out} ({len(stale)} stale removed), wall {wall:.1f} s; worst "
           f"tracking {w.shape} demo {w.demo_index}: {1e3 * w.rms_error:.3f} mm RMS")
     if args.summary_json:
-        _write_json(args.summary_json, {"wall_time_s": wall, "config": asdict(cfg), "shapes": table,
+        atomic_write_json(args.summary_json, {"wall_time_s": wall, "config": asdict(cfg), "shapes": table,
                                         "episodes": [asdict(r) for r in rows], "argv": argv or sys.argv[1:]})
     return 0
 

@@ -98,7 +98,7 @@ def _print_table(comparison: dict, plant_checks: dict, labels: list[str]) -> Non
 
 def run(args: argparse.Namespace) -> dict:
     """Evaluate every run; returns the metrics dict (also written to --out)."""
-    from arm_imitation.checkpoint import atomic_write_json
+    from arm_imitation.atomic import atomic_write_json
     from arm_imitation.evaluate import EvalConfig, evaluate_runs
 
     cfg = EvalConfig(scenarios=scenario_list(args.scenario),

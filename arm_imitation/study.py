@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from arm_imitation.checkpoint import atomic_write_json
+from arm_imitation.atomic import atomic_write_json
 from arm_imitation.errors import ConfigError
 from arm_imitation.scenarios import SCENARIOS, ScenarioConfig
 

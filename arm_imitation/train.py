@@ -16,8 +16,9 @@ from pathlib import Path
 import torch
 
 from arm_imitation import __version__, methods
-from arm_imitation.checkpoint import (CONFIG_FILE, RESUME_FILE, atomic_write_json, config_mismatches,
-                                      load_resume, save_policy, save_resume)
+from arm_imitation.atomic import atomic_write_json
+from arm_imitation.checkpoint import (CONFIG_FILE, RESUME_FILE, config_mismatches, load_resume, save_policy,
+                                      save_resume)
 from arm_imitation.dataset import STATE_SPACES, DatasetConfig, load_dataset, padded
 from arm_imitation.errors import ArmImitationError, CheckpointError, ConfigError
 from arm_imitation.run_config import TrainSettings, make_run_config, resume_key

@@ -9,6 +9,7 @@ import pickle
 import pytest
 import torch
 
+from arm_imitation.atomic import atomic_write_json
 from arm_imitation import checkpoint as ck
 from arm_imitation.errors import CheckpointError
 
@@ -88,14 +89,14 @@ def test_missing_files_are_refused(tmp_path):
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     target = tmp_path / "x.json"
-    ck.atomic_write_json(target, {"v": 1})
+    atomic_write_json(target, {"v": 1})
 
     def boom(src, dst):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
-        ck.atomic_write_json(target, {"v": 2})
+        atomic_write_json(target, {"v": 2})
     assert json.loads(target.read_text()) == {"v": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["x.json"]  # no temp file left behind
 

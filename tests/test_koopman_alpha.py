@@ -15,14 +15,6 @@ VARIANTS = [dict(kind="linear", use_u_eq=False), dict(kind="linear", use_u_eq=Tr
     for a, s, b in itertools.product([True, False], ["normalized", "free"], [2.0, None])]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _alpha(variant, E=3, n_x=4, n_u=2, seed=0):
     a = Alpha(AlphaConfig(**variant), E, n_x, n_u, make_generators(range(seed, seed + E)))
     a.set_u_eq(torch.tensor([[1.5, -3.0], [0.2, 0.0], [10.0, 4.0]], dtype=torch.float64)[:E])

@@ -11,14 +11,6 @@ from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_
 from arm_imitation.koopman.models import KoopmanModel, make_model
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _ragged(E=2, B=3, T=7, n=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     X = torch.randn(E, B, T, n, generator=g, dtype=torch.float64)

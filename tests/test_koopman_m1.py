@@ -133,15 +133,6 @@ def _known_system(B=32, T=25, a=0.7, b=0.95, c=1.0, seed=0):
     return torch.stack(traj, 1)[None]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny problems run faster (and far more predictably on a shared 2-core box) on one thread."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def test_recovers_known_koopman_embedding():
     """N = 3 with a 16-unit tanh φ_NN: after 1000 Adam steps, two independent seeds (one batch)
     predict 24 steps ahead to RMS < 0.01 and eig(A) within 0.015 of {0.49, 0.7, 0.95}.

@@ -12,14 +12,6 @@ from arm_imitation.koopman.converse import least_squares_AB, lqr_gain
 from arm_imitation.koopman.m2 import M2, M2Config
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _data(E=2, B=3, T=12, n_x=4, n_u=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     X = torch.randn(E, B, T, n_x, generator=g, dtype=torch.float64) * 0.5

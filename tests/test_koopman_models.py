@@ -14,14 +14,6 @@ from arm_imitation.koopman.m2 import M2, M2Config
 from arm_imitation.koopman.models import MODELS, KoopmanModel, config_class, make_model
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def test_make_model_by_name():
     m1 = make_model("m1", dict(n_models=2, n_x=3, n_z=5, hidden=(4,)))
     m2 = make_model("m2", M2Config(n_models=2, n_x=3, n_u=1, n_z=5, hidden=(4,)))

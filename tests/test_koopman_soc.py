@@ -13,14 +13,6 @@ from arm_imitation.koopman.soc import (SOC, SOCConfig, project_invertible, proje
                                        soc_matrix)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _rand(shape, seed, scale=1.0):
     g = torch.Generator().manual_seed(seed)
     return scale * torch.randn(shape, generator=g, dtype=torch.float64)

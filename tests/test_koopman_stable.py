@@ -11,14 +11,6 @@ from arm_imitation.koopman.stable import stable_matrix
 SCALES = [1e-3, 1e-1, 1.0, 1e1, 1e3]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _draw(seed, N, m, E=16):
     """Parameters with independent random scales in [1e-3, 1e3] per model and per matrix."""
     g = torch.Generator().manual_seed(seed)

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
-from arm_imitation import mcap_io
+from arm_imitation import atomic, mcap_io
 from arm_imitation.demo_record import ARRAY_FIELDS
 from arm_imitation.errors import ConfigError, McapReadError
 from arm_imitation.mcap_io import (
@@ -371,7 +371,7 @@ def test_atomic_write_leaves_no_temp_and_keeps_good_file_on_failure(tmp_path):
     good = make_record(12)
     write_demo(path, good)
     assert sorted(p.name for p in path.parent.iterdir()) == ["demo_0.mcap"]
-    assert (path.stat().st_mode & 0o777) == 0o666 & ~mcap_io._umask()
+    assert (path.stat().st_mode & 0o777) == 0o666 & ~atomic._umask()
     before = path.read_bytes()
     broken = make_record(12, seed=1)
     broken.tau[3, 1] = np.nan  # a record damaged after construction is re-validated

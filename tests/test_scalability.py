@@ -2,18 +2,9 @@
 
 import numpy as np
 import pytest
-import torch
 
 from arm_imitation import scalability as sc
 from arm_imitation.errors import ConfigError
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def test_system_is_the_stated_tridiagonal_matrix():

@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from arm_imitation.checkpoint import atomic_write_bytes, atomic_write_json  # noqa: E402
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError  # noqa: E402
 from arm_imitation.scenarios import SCENARIOS, ScenarioConfig  # noqa: E402
 from arm_imitation.scoring import bootstrap_median_ci  # noqa: E402

@@ -36,7 +36,7 @@ from arm_imitation import lasa  # noqa: E402
 from arm_imitation import m1_lasa as ml  # noqa: E402
 from arm_imitation import m1_lasa_bench as mb  # noqa: E402
 from arm_imitation.m1_lasa_baselines import BASELINES  # noqa: E402
-from arm_imitation.checkpoint import atomic_write_bytes, atomic_write_json  # noqa: E402
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
 
 mb.METHODS.update(BASELINES)

@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     limit_threads(args.threads)
     from arm_imitation import scalability as sc
-    from arm_imitation.checkpoint import atomic_write_bytes, atomic_write_json
+    from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
     from arm_imitation.errors import ArmImitationError, ConfigError
 
     ns = list(QUICK_N if args.quick and not args.n else (args.n or DEFAULT_N))
