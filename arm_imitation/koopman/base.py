@@ -12,6 +12,7 @@ from arm_imitation.errors import ConfigError, DataShapeError
 
 from .embedding import DECODERS, Embedding, make_decoder
 from .nets import ACTIVATIONS, select_models
+from .rollout import apply_matrix, power_rollout
 
 REDUCTIONS = ("mean", "sum")
 
@@ -51,6 +52,23 @@ def seeds_of(cfg) -> tuple[int, ...]:
     if isinstance(cfg.seed, int):
         return tuple(cfg.seed + e for e in range(cfg.n_models))
     return cfg.seed
+
+
+class Autonomous:
+    """step/simulate of an autonomous lifted model z_{t+1} = A z_t (M1, LKIS, SOC).
+
+    Subclasses provide ``A() -> (E, N, N)``, ``encode`` and ``decode``.
+    """
+
+    def step(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
+        """z_{t+1} = A z_t: (E, ..., N) -> (E, ..., N). Autonomous: v must be None."""
+        if v is not None:
+            raise DataShapeError(f"{type(self).__name__} is autonomous: step() takes no input v")
+        return apply_matrix(self.A(), z)
+
+    def simulate(self, x0: torch.Tensor, T: int) -> torch.Tensor:
+        """x_t = decode(A^t encode(x0)), t = 0..T-1: x0 (E, B, n_x) -> (E, B, T, n_x)."""
+        return self.decode(power_rollout(self.A(), self.encode(x0), T))
 
 
 class LiftedModel(nn.Module):

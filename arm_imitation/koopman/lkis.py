@@ -23,12 +23,12 @@ import torch
 
 from arm_imitation.errors import ConfigError, DataShapeError
 
-from .base import LiftedModel, reduce_masked, seeds_of
+from .base import Autonomous, LiftedModel, reduce_masked, seeds_of
 from .certificate import lyapunov_record
 from .converse import least_squares_A
 from .embedding import DECODERS
 from .nets import ACTIVATIONS, make_generators
-from .rollout import apply_matrix, check_trajectories, power_rollout
+from .rollout import apply_matrix, check_trajectories
 
 
 @dataclass
@@ -79,7 +79,7 @@ def weighted_pairs(Z: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, t
     return (Z[:, :, :-1] * s).reshape(E, -1, N), (Z[:, :, 1:] * s).reshape(E, -1, N)
 
 
-class LKIS(LiftedModel):
+class LKIS(Autonomous, LiftedModel):
     """Batch of E LKIS models: φ (``embedding``), φ_L (``decoder``), buffers K (E, N, N) and frozen (E,)."""
 
     name = "lkis"
@@ -110,16 +110,6 @@ class LKIS(LiftedModel):
         if not bool(self.frozen.all()):
             raise ConfigError("LKIS has no Koopman matrix yet: call freeze(X, mask) on the training data")
         return self.K
-
-    def step(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
-        """z_{t+1} = K z_t: (E, ..., N) -> (E, ..., N). Autonomous: v must be None."""
-        if v is not None:
-            raise DataShapeError("LKIS is autonomous: step() takes no input v")
-        return apply_matrix(self.A(), z)
-
-    def simulate(self, x0: torch.Tensor, T: int) -> torch.Tensor:
-        """x_t = φ_L(K^t φ(x0)), t = 0..T-1: x0 (E, B, n_x) -> (E, B, T, n_x). Needs ``freeze``."""
-        return self.decode(power_rollout(self.A(), self.encode(x0), T))
 
     def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
                    ) -> dict[str, torch.Tensor]:

@@ -14,10 +14,10 @@ from torch import nn
 
 from arm_imitation.errors import DataShapeError
 
-from .base import LiftedModel, normalise_fields, reduce_masked, seeds_of, validate_common
+from .base import Autonomous, LiftedModel, normalise_fields, reduce_masked, seeds_of, validate_common
 from .converse import converse_stable
 from .nets import batched_uniform, make_generators
-from .rollout import apply_matrix, check_trajectories, power_rollout
+from .rollout import check_trajectories, power_rollout
 from .stable import stable_matrix
 
 
@@ -52,7 +52,7 @@ class M1Config:
         return seeds_of(self)
 
 
-class M1(LiftedModel):
+class M1(Autonomous, LiftedModel):
     """Batch of E stable Koopman models (SKEL).
 
     Parameters: L (E, 2N, 2N), R (E, N, N), φ_NN (``embedding``) and φ_L (``decoder``) networks.
@@ -73,16 +73,6 @@ class M1(LiftedModel):
     def A(self) -> torch.Tensor:
         """(E, N, N) Schur-stable state matrix."""
         return stable_matrix(self.L, self.R, self.config.eps)
-
-    def step(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
-        """z_{t+1} = A z_t: (E, ..., N) -> (E, ..., N). M1 is autonomous: v must be None."""
-        if v is not None:
-            raise DataShapeError("M1 is autonomous: step() takes no input v")
-        return apply_matrix(self.A(), z)
-
-    def simulate(self, x0: torch.Tensor, T: int) -> torch.Tensor:
-        """Open simulation x_t = φ_L(A^t φ(x0)), t = 0..T-1: x0 (E, B, n_x) -> (E, B, T, n_x)."""
-        return self.decode(power_rollout(self.A(), self.encode(x0), T))
 
     def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
                    ) -> dict[str, torch.Tensor]:

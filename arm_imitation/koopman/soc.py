@@ -30,11 +30,12 @@ from torch import nn
 
 from arm_imitation.errors import ConfigError, DataShapeError
 
+from .base import Autonomous
 from .certificate import lyapunov_record
 from .converse import least_squares_A
 from .lkis import weighted_pairs
 from .nets import select_models
-from .rollout import apply_matrix, check_trajectories, power_rollout
+from .rollout import apply_matrix, check_trajectories
 
 LIFTINGS = ("state", "poly")
 
@@ -110,7 +111,7 @@ def _where(ok: torch.Tensor, a: tuple, b: tuple) -> tuple:
     return tuple(torch.where(ok[:, None, None], x, y) for x, y in zip(a, b))
 
 
-class SOC(nn.Module):
+class SOC(Autonomous, nn.Module):
     """Batch of E SOC models: buffers S, O, C (E, N, N); A() = S⁻¹ O C S (ρ ≤ c_max ≤ 1)."""
 
     name = "soc"
@@ -139,16 +140,6 @@ class SOC(nn.Module):
     def A(self) -> torch.Tensor:
         """(E, N, N) state matrix S⁻¹ O C S."""
         return soc_matrix(self.S, self.O, self.C)
-
-    def step(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
-        """z_{t+1} = A z_t. Autonomous: v must be None."""
-        if v is not None:
-            raise DataShapeError("SOC is autonomous: step() takes no input v")
-        return apply_matrix(self.A(), z)
-
-    def simulate(self, x0: torch.Tensor, T: int) -> torch.Tensor:
-        """x_t = [I 0] A^t φ(x0), t = 0..T-1: x0 (E, B, n_x) -> (E, B, T, n_x)."""
-        return self.decode(power_rollout(self.A(), self.encode(x0), T))
 
     def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
                    ) -> dict[str, torch.Tensor]:
