@@ -1,6 +1,6 @@
 """Stability certificates for trained models, per model of a batch, as JSON-serialisable dicts.
 
-For M1 the certified matrix is A; for M2 it is A_CL = A + BK. Each record holds the spectral
+For the autonomous models (M1, LKIS, SOC) the certified matrix is A; for M2 it is A_CL = A + BK. Each record holds the spectral
 radius, a Lyapunov matrix P solving P − A_CLᵀ P A_CL = I, λmin(P), λmin(P − A_CLᵀ P A_CL)
 (recomputed from P, not assumed), and for M2 the gain residual ‖A + BK − A_CL‖₂ (absolute and
 relative to ‖A‖₂ + ‖B‖₂‖K‖₂ + ‖A_CL‖₂) plus the matrices themselves as nested lists.
@@ -32,7 +32,10 @@ def lyapunov_record(A_cl: np.ndarray) -> dict:
     return rec
 
 
-def _m1_records(model) -> list[dict]:
+AUTONOMOUS = ("m1", "lkis", "soc")
+
+
+def _autonomous_records(model) -> list[dict]:
     A = model.A().detach().cpu().numpy()
     return [{**lyapunov_record(a), "A": a.tolist()} for a in A]
 
@@ -54,14 +57,14 @@ def _m2_records(model) -> list[dict]:
 @torch.no_grad()
 def certificate(model) -> dict:
     """{"model": name, "n_models": E, "all_certified": bool, "max_spectral_radius": float,
-    "models": [per-model record, ...]} for an M1 or M2 instance."""
+    "models": [per-model record, ...]} for an M1, M2, LKIS or SOC instance."""
     name = getattr(model, "name", None)
-    if name == "m1":
-        records = _m1_records(model)
+    if name in AUTONOMOUS:
+        records = _autonomous_records(model)
     elif name == "m2":
         records = _m2_records(model)
     else:
-        raise ConfigError(f"no certificate for model {name!r}; valid: ['m1', 'm2']")
+        raise ConfigError(f"no certificate for model {name!r}; valid: {sorted([*AUTONOMOUS, 'm2'])}")
     return {"model": name, "n_models": len(records),
             "all_certified": all(r["certified"] for r in records),
             "max_spectral_radius": max(r["spectral_radius"] for r in records),

@@ -24,7 +24,6 @@ import torch
 from arm_imitation.errors import ConfigError, DataShapeError
 
 from .base import Autonomous, LiftedModel, reduce_masked, seeds_of
-from .certificate import lyapunov_record
 from .converse import least_squares_A
 from .embedding import DECODERS
 from .nets import ACTIVATIONS, make_generators
@@ -129,13 +128,11 @@ class LKIS(Autonomous, LiftedModel):
         """Scalar total loss summed over models (see loss_terms)."""
         return self.loss_terms(X, mask, U=U, U_label=U_label)["total"].sum()
 
-    @torch.no_grad()
     def certificate(self) -> dict:
-        """Spectral radius per model and a Lyapunov certificate where one exists (no guarantee)."""
-        records = [{**lyapunov_record(a), "A": a.tolist()} for a in self.A().cpu().numpy()]
-        return {"model": self.name, "n_models": len(records),
-                "all_certified": all(r["certified"] for r in records),
-                "max_spectral_radius": max(r["spectral_radius"] for r in records), "models": records}
+        """Spectral radius per model and a Lyapunov certificate where one exists (no guarantee). (see certificate.py)"""
+        from .certificate import certificate
+
+        return certificate(self)
 
 
 @dataclass

@@ -31,7 +31,6 @@ from torch import nn
 from arm_imitation.errors import ConfigError, DataShapeError
 
 from .base import Autonomous
-from .certificate import lyapunov_record
 from .converse import least_squares_A
 from .lkis import weighted_pairs
 from .nets import select_models
@@ -216,10 +215,8 @@ class SOC(Autonomous, nn.Module):
         new.config = dataclasses.replace(self.config, n_models=len(indices))
         return new
 
-    @torch.no_grad()
     def certificate(self) -> dict:
-        """Spectral radius per model (≤ c_max by construction) and a Lyapunov certificate where ρ < 1."""
-        records = [{**lyapunov_record(a), "A": a.tolist()} for a in self.A().cpu().numpy()]
-        return {"model": self.name, "n_models": len(records),
-                "all_certified": all(r["certified"] for r in records),
-                "max_spectral_radius": max(r["spectral_radius"] for r in records), "models": records}
+        """Spectral radius per model (≤ c_max by construction) and a Lyapunov certificate where ρ < 1. (see certificate.py)"""
+        from .certificate import certificate
+
+        return certificate(self)
