@@ -82,6 +82,10 @@ class SkelConfig:
       decoder_init: "identity" — φ_L starts as the exact left inverse z ↦ z[:4] (exact while
         |z_i| < identity_offset), so J_RE starts (and, its gradient being 0, stays) at ~0;
         "default" — PyTorch init.
+      window_starts, window_step: J_SE also simulates from later states of each training demo —
+        window_starts trajectories per demo, starting at samples 0, window_step, 2·window_step, …
+        (1 = only the demo's first state, the paper's loss). Held-out demos that start already
+        moving are then scored against a model that has seen such starts.
       feature_init_scale: multiplies φ_NN's initial output layer (larger lifted features weigh
         more in J_SE; 10 cut the outliers from velocity-carrying starts, 0.1-0.3 made them worse).
     Execution only (results equal up to rounding): batch_size, most fits per batched model;
@@ -99,6 +103,8 @@ class SkelConfig:
     decoder_init: str = "identity"
     feature_init_scale: float = 10.0
     identity_offset: float = 3.0
+    window_starts: int = 1
+    window_step: int = 10
     batch_size: int = 182
     workers: int = 1
     threads: int | None = None
@@ -115,10 +121,11 @@ class SkelConfig:
         if self.decoder_init not in DECODER_INITS:
             raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: {list(DECODER_INITS)}")
         if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1 and self.batch_size >= 1
-                and self.warmup_epochs >= 0):
+                and self.warmup_epochs >= 0 and self.window_starts >= 1 and self.window_step >= 1):
             raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, batch_size >= 1, "
-                              f"warmup_epochs >= 0; got {self.epochs}, {self.lr}, {self.lr_final_ratio}, "
-                              f"{self.batch_size}, {self.warmup_epochs}")
+                              f"warmup_epochs >= 0, window_starts >= 1, window_step >= 1; got {self.epochs}, "
+                              f"{self.lr}, {self.lr_final_ratio}, {self.batch_size}, {self.warmup_epochs}, "
+                              f"{self.window_starts}, {self.window_step}")
         if self.workers < 1 or (self.threads is not None and self.threads < 1):
             raise ConfigError(f"need workers >= 1 and threads None or >= 1; got {self.workers}, {self.threads}")
         if not (0 < self.rho_init < 1 and self.lstsq_norm > 0 and self.identity_offset > 0
@@ -128,13 +135,16 @@ class SkelConfig:
         self.hidden = tuple(int(h) for h in self.hidden)
 
 
-def pack(folds: Sequence[FoldData]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Padded training trajectories X (E, 6, T_max, 4) float64 (0 where padded) and mask (E, 6, T_max)."""
+def pack(folds: Sequence[FoldData], starts: Sequence[int] = (0,)) -> tuple[torch.Tensor, torch.Tensor]:
+    """Padded training trajectories X (E, J, T_max, 4) float64 (0 where padded) and mask (E, J, T_max).
+
+    Row j is training demo j // len(starts) from sample starts[j % len(starts)] on (J = 6·len(starts))."""
     t_max = max(len(x) for f in folds for x in f.train)
-    X = np.zeros((len(folds), len(folds[0].train), t_max, N_X))
+    X = np.zeros((len(folds), len(folds[0].train) * len(starts), t_max, N_X))
     mask = np.zeros(X.shape[:3], dtype=bool)
     for e, f in enumerate(folds):
-        for j, x in enumerate(f.train):
+        windows = [x[s:] for x in f.train for s in starts]
+        for j, x in enumerate(windows):
             X[e, j, : len(x)] = x
             mask[e, j, : len(x)] = True
     return torch.from_numpy(X), torch.from_numpy(mask)
@@ -203,7 +213,7 @@ def init_model(folds: Sequence[FoldData], cfg: SkelConfig, X: torch.Tensor, mask
 
 def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -> tuple[M1, list[float]]:
     """Train one batched M1 on ``folds``; returns (model, mean-per-model loss per epoch)."""
-    X, mask = pack(folds)
+    X, mask = pack(folds, range(0, cfg.window_starts * cfg.window_step, cfg.window_step))
     model = init_model(folds, cfg, X, mask)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda ep: lr_factor(ep, cfg))

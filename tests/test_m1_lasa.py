@@ -250,3 +250,19 @@ def test_pure_module_imports_no_simulator_or_plotting():
             "print(sorted(m for m in ('mujoco', 'mcap', 'rerun', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"
+
+
+def test_pack_windows_are_exact_suffixes_of_the_training_demos():
+    folds = ml.make_folds(["Angle", "Sine"], [2])
+    X1, m1 = ml.pack(folds)
+    X3, m3 = ml.pack(folds, starts=(0, 10, 20))
+    assert X3.shape[1] == 3 * X1.shape[1] and X3.shape[2] == X1.shape[2]
+    for e, f in enumerate(folds):
+        for j, x in enumerate(f.train):
+            torch.testing.assert_close(X3[e, 3 * j], X1[e, j], rtol=0, atol=0)
+            for k, s in enumerate((10, 20)):
+                row, mrow = X3[e, 3 * j + k + 1], m3[e, 3 * j + k + 1]
+                assert int(mrow.sum()) == len(x) - s and not bool(mrow[len(x) - s:].any())
+                np.testing.assert_array_equal(row[: len(x) - s].numpy(), x[s:])
+    with pytest.raises(ConfigError, match="window_starts"):
+        ml.SkelConfig(window_starts=0)

@@ -32,7 +32,7 @@ from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: 
 from arm_imitation.errors import ArmImitationError  # noqa: E402
 from arm_imitation.scenarios import SCENARIOS, ScenarioConfig  # noqa: E402
 from arm_imitation.scoring import bootstrap_median_ci  # noqa: E402
-from arm_imitation.study import Job, StudyConfig, jobs, parse_method, run_job  # noqa: E402
+from arm_imitation.study import Job, StudyConfig, ensure_demos, jobs, parse_method, run_job  # noqa: E402
 
 DEFAULT_METHODS = ("m2_coupling", "m2_linear", "bc")
 QUICK = dict(max_iters=25, n_perturbed=3, n_pushes=2)
@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-pushes", type=int, default=d.n_pushes)
     p.add_argument("--max-iters", type=int, help="train-policy --max-iters (default: its own)")
     p.add_argument("--threads", type=int, default=1, help="torch and MuJoCo threads per job")
+    p.add_argument("--workers", type=int, default=1, help="jobs run in parallel processes (demos are recorded first)")
     p.add_argument("--work", type=Path, default=Path("results/closed_loop/work"), help="demo + run cache")
     p.add_argument("--out", type=Path, default=Path("results/closed_loop"))
     p.add_argument("--fig5-shape", help="shape of the Fig. 5 trajectory plot (default: the first)")
@@ -209,6 +210,20 @@ def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -
     return block
 
 
+def run_jobs(todo: list[Job], work: Path, cfg: StudyConfig, workers: int):
+    """Yield job records as they finish; with workers > 1, demos are recorded first, then jobs fan out."""
+    if workers <= 1:
+        yield from (run_job(job, work, cfg) for job in todo)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    for variant, shape in dict.fromkeys((j.variant, j.shape) for j in todo):
+        ensure_demos(work, variant, shape)
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        yield from (f.result() for f in as_completed([pool.submit(run_job, job, work, cfg) for job in todo]))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
@@ -221,9 +236,12 @@ def main(argv: list[str] | None = None) -> int:
                            "seeds": cfg.seeds, "folds": cfg.folds, "scenarios": cfg.scenarios,
                            "scenario": cfg.scenario.__dict__, "max_iters": cfg.max_iters, "threads": cfg.threads}}
         args.out.mkdir(parents=True, exist_ok=True)
-        for job in tqdm(todo, unit="job", desc="closed-loop study"):
-            records.append(run_job(job, args.work, cfg))
+        for rec in tqdm(run_jobs(todo, args.work, cfg, args.workers), total=len(todo), unit="job",
+                        desc="closed-loop study"):
+            records.append(rec)
             write_report(args.out, records, cfg, {**meta, "wall_s": time.perf_counter() - t0, "complete": False})
+        order = {(j.shape, j.variant, j.method.label, j.seed, j.fold): i for i, j in enumerate(todo)}
+        records.sort(key=lambda r: order[(r["shape"], r["variant"], r["method"], r["seed"], r["fold"])])
         block = write_report(args.out, records, cfg, {**meta, "wall_s": time.perf_counter() - t0, "complete": True})
         if not args.no_plots:
             fig4c(records, [m.label for m in cfg.methods], args.metric, args.out / "fig4c_closed_loop_nse.png")
