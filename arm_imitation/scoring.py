@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from dtaidistance import dtw_ndim
 
+from arm_imitation import paired_stats
 from arm_imitation.errors import ConfigError, DataShapeError
 
 
@@ -180,20 +181,13 @@ def score(s: ScoreInput, crit: Criteria = Criteria()) -> dict:
 
 
 def bootstrap_median_ci(values, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
-    """(median, lo, hi): percentile-bootstrap CI of the median of ``values`` (n,), seeded.
-
-    +inf entries are allowed (they stand for failures); an empty input gives NaNs.
-    """
+    """(median, lo, hi): percentile-bootstrap CI of the median of ``values`` (n,), seeded
+    (``paired_stats.bootstrap_median_ci``). +inf entries stand for failures; empty input gives NaNs."""
     v = np.asarray(values, dtype=np.float64)
     if v.size == 0:
         return float("nan"), float("nan"), float("nan")
-    if not 0 < level < 1 or n_boot < 1:
-        raise ConfigError(f"need 0 < level < 1 and n_boot >= 1, got {level}, {n_boot}")
-    rng = np.random.default_rng(seed)
-    meds = np.median(v[rng.integers(0, v.size, size=(n_boot, v.size))], axis=1)
-    a = (1 - level) / 2
-    lo, hi = np.quantile(meds, [a, 1 - a], method="inverted_cdf")  # no interpolation: inf-safe
-    return float(np.median(v)), float(lo), float(hi)
+    ci = paired_stats.bootstrap_median_ci(v, n_boot=n_boot, level=level, seed=seed)
+    return ci.median, ci.lo, ci.hi
 
 
 def _finite_or_none(x: float):

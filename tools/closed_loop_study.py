@@ -31,6 +31,7 @@ from tqdm import tqdm  # noqa: E402
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError  # noqa: E402
 from arm_imitation.scenarios import SCENARIOS, ScenarioConfig  # noqa: E402
+from arm_imitation.paired_stats import paired_comparison  # noqa: E402
 from arm_imitation.scoring import bootstrap_median_ci  # noqa: E402
 from arm_imitation.study import Job, StudyConfig, ensure_demos, jobs, parse_method, run_job  # noqa: E402
 
@@ -122,6 +123,30 @@ def overall(records: list[dict], scenarios: tuple[str, ...]) -> dict:
     return out
 
 
+def paired_vs(records: list[dict], reference: str = "bc") -> dict:
+    """Per method ≠ reference: paired (shape, variant, seed, fold) nominal-NSE differences method − reference
+    (median, 95 % bootstrap CI, Wilcoxon p; a failure counts as inf, both failing as a tie). {} if the
+    reference did not run."""
+    key = lambda r: (r["shape"], r["variant"], r["seed"], r["fold"])  # noqa: E731
+    ref = {key(r): _nse(r) for r in records if r["method"] == reference}
+    out = {}
+    for method in dict.fromkeys(r["method"] for r in records if r["method"] != reference):
+        pairs = [(_nse(r), ref[key(r)]) for r in records if r["method"] == method and key(r) in ref]
+        pairs = [(a, b) if np.isfinite(a) or np.isfinite(b) else (0.0, 0.0) for a, b in pairs]
+        if pairs:
+            out[method] = paired_comparison(*zip(*pairs))
+    return out
+
+
+def paired_md(block: dict, reference: str = "bc") -> str:
+    lines = [f"| method | pairs | median of (method − {reference}) [95% CI] | method lower in | Wilcoxon p |",
+             "|---|---|---|---|---|"]
+    for m, c in block.items():
+        lines.append(f"| {m} | {c['n']} | {c['median']:.3g} [{c['lo']:.3g}, {c['hi']:.3g}] | "
+                     f"{c['fraction_values_lower']:.0%} | {c['wilcoxon_p']:.3g} |")
+    return "\n".join(lines)
+
+
 def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
     head = ["variant/method", "jobs", "median nominal nse_task [95% CI]"] + [f"{s} conv" for s in scenarios] + ["plant pass"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -200,12 +225,14 @@ def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
 
 
 def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -> dict:
-    block = overall(records, cfg.scenarios)
-    atomic_write_json(out / "results.json", {"meta": meta, "records": records, "overall": block})
+    block, paired = overall(records, cfg.scenarios), paired_vs(records)
+    atomic_write_json(out / "results.json", {"meta": meta, "records": records, "overall": block,
+                                             "paired_vs_bc": paired})
     text = (f"# Closed-loop study\n\ncommand: `{meta['command']}`\n\nwall time {meta['wall_s']:.0f} s, "
             f"{len(records)} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
             f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
-            f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n")
+            f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
+            f" seed, fold; nominal nse_task)\n\n{paired_md(paired) if paired else 'BC not in this run.'}\n")
     atomic_write_bytes(out / "table.md", text.encode())
     return block
 
