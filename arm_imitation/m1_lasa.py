@@ -24,6 +24,7 @@ import torch
 from arm_imitation import lasa
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.converse import converse_stable, least_squares_A, shrink_to_schur
+from arm_imitation.koopman.fit import adam_full_batch, warmup_cosine
 from arm_imitation.koopman.m1 import M1, M1Config
 from arm_imitation.koopman.rollout import power_rollout
 
@@ -190,12 +191,8 @@ def lstsq_init(model: M1, X: torch.Tensor, mask: torch.Tensor, rho: float, norm:
 
 
 def lr_factor(epoch: int, cfg: SkelConfig) -> float:
-    """Learning-rate multiplier at ``epoch``: (epoch + 1) / warmup_epochs during warm-up, then a
-    cosine from 1 (first epoch after warm-up) to lr_final_ratio (last epoch)."""
-    if epoch < cfg.warmup_epochs:
-        return (epoch + 1) / cfg.warmup_epochs
-    frac = (epoch - cfg.warmup_epochs) / max(cfg.epochs - 1 - cfg.warmup_epochs, 1)
-    return cfg.lr_final_ratio + 0.5 * (1.0 - cfg.lr_final_ratio) * (1.0 + math.cos(math.pi * frac))
+    """Learning-rate multiplier at ``epoch``: linear warm-up, then cosine (``fit.warmup_cosine``)."""
+    return warmup_cosine(epoch, cfg.epochs, cfg.warmup_epochs, cfg.lr_final_ratio)
 
 
 def init_model(folds: Sequence[FoldData], cfg: SkelConfig, X: torch.Tensor, mask: torch.Tensor) -> M1:
@@ -215,20 +212,15 @@ def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -
     """Train one batched M1 on ``folds``; returns (model, mean-per-model loss per epoch)."""
     X, mask = pack(folds, range(0, cfg.window_starts * cfg.window_step, cfg.window_step))
     model = init_model(folds, cfg, X, mask)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda ep: lr_factor(ep, cfg))
-    history: list[float] = []
     bar = _progress(cfg.epochs, desc, cfg.progress)
-    for _ in range(cfg.epochs):
-        opt.zero_grad(set_to_none=True)
-        loss = model.loss(X, mask)
-        loss.backward()
-        opt.step()
-        sched.step()
-        history.append(loss.item() / len(folds))
+
+    def tick(_: int, loss: float) -> None:
         if bar is not None:
             bar.update(1)
-            bar.set_postfix(loss=f"{history[-1]:.4g}", refresh=False)
+            bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
+
+    history = adam_full_batch(model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr,
+                              lambda ep: lr_factor(ep, cfg), tick)
     if bar is not None:
         bar.close()
     return model, history

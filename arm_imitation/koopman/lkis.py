@@ -15,7 +15,6 @@ LASA state [pos; vel] is already a full state.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +25,7 @@ from arm_imitation.errors import ConfigError, DataShapeError
 from .base import Autonomous, LiftedModel, reduce_masked, seeds_of
 from .converse import least_squares_A
 from .embedding import DECODERS
+from .fit import adam_full_batch, warmup_cosine
 from .nets import ACTIVATIONS, make_generators
 from .rollout import apply_matrix, check_trajectories
 
@@ -156,23 +156,8 @@ def train_lkis(model: LKIS, X: torch.Tensor, mask: torch.Tensor | None, cfg: LKI
     callback(epoch, loss / E) is called after each epoch if given. Returns the loss per epoch
     divided by E.
     """
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-
-    def cosine(ep: int) -> float:
-        frac = ep / max(cfg.epochs - 1, 1)
-        return cfg.lr_final_ratio + 0.5 * (1.0 - cfg.lr_final_ratio) * (1.0 + math.cos(math.pi * frac))
-
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine)
-    history = []
-    for ep in range(cfg.epochs):
-        opt.zero_grad(set_to_none=True)
-        loss = model.loss(X, mask)
-        loss.backward()
-        opt.step()
-        sched.step()
-        history.append(loss.item() / model.n_models)
-        if callback is not None:
-            callback(ep, history[-1])
+    history = adam_full_batch(model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr,
+                              lambda ep: warmup_cosine(ep, cfg.epochs, 0, cfg.lr_final_ratio), callback)
     model.freeze(X, mask)
     if not np.isfinite(history[-1]):
         raise ConfigError(f"LKIS training diverged (final loss {history[-1]}); lower lr (got {cfg.lr})")
