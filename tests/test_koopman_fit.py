@@ -31,5 +31,5 @@ def test_adam_full_batch_minimises_and_reports_per_model_loss():
     m, seen = Quadratic(), []
     hist = adam_full_batch(m, lambda: (m.w ** 2).sum(), 300, 0.1, lambda ep: 1.0, lambda ep, v: seen.append((ep, v)))
     assert len(hist) == 300 and [e for e, _ in seen] == list(range(300)) and [v for _, v in seen] == hist
-    assert hist[0] == pytest.approx((9 + 4) / 2) and float(m.w.abs().max()) < 1e-2
+    assert hist[0] == pytest.approx((9 + 4) / 2) and float(m.w.detach().abs().max()) < 1e-2
     assert math.isfinite(hist[-1]) and hist[-1] < 1e-3 * hist[0]
