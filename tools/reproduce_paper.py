@@ -227,15 +227,26 @@ def fig4c_claims(out: Path) -> list[str]:
     f = out / "fig4c_fig5" / "results.json"
     if not f.is_file():
         return []
-    block = json.loads(f.read_text()).get("overall", {})
+    doc = json.loads(f.read_text())
+    block = doc.get("overall", {})
     meds = {k.split("/", 1)[1]: v["nse_task_nominal_median"] for k, v in block.items() if k.startswith("all/")}
     if not meds:
         return []
     best = min(meds, key=lambda m: meds[m] if meds[m] is not None else float("inf"))
     agree = "agree" if best == "m2_linear:c1=100" else "DISAGREE"
     listed = ", ".join(f"{m} {v:.3g}" if v is not None else f"{m} inf" for m, v in meds.items())
-    return [f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
-            f"({listed}) → **{agree}**"]
+    lines = [f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
+             f"({listed}) → **{agree}**"]
+    paper = dict(zip(("m2_linear", "m2_linear:c1=10", "m2_linear:c1=100", "m2_coupling:c1=100", "bc"), (4, 2, 1, 0, 5)))
+    nse = [(r["method"], r["scenarios"].get("nominal", {}).get("nse_task_median")) for r in doc.get("records", [])]
+    ours = {m: sum(v is None or v > 1 for k, v in nse if k == m) for m in dict.fromkeys(k for k, _ in nse)}
+    lines.append("- Fig. 4(c): clipped outliers (nominal NSE > 1 or failed), paper / ours: " + ", ".join(
+        f"{m} {paper.get(m, '-')} / {n} of {sum(k == m for k, _ in nse)}" for m, n in ours.items()))
+    for m, c in doc.get("paired_vs_bc", {}).items():
+        sig = "excludes 0" if c["ci_excludes_zero"] else "includes 0: not significant"
+        lines.append(f"- Fig. 4(c): paired nominal NSE difference {m} − bc: {c['median']:+.3g} [95% CI {c['lo']:+.3g}, "
+                     f"{c['hi']:+.3g}] ({sig}), Wilcoxon p = {c['wilcoxon_p']:.3g} (n = {c['n']})")
+    return lines
 
 
 def fig6_claims(out: Path) -> list[str]:
