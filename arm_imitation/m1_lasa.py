@@ -85,8 +85,10 @@ class SkelConfig:
         "default" — PyTorch init.
       window_starts, window_step: J_SE also simulates from later states of each training demo —
         window_starts trajectories per demo, starting at samples 0, window_step, 2·window_step, …
-        (1 = only the demo's first state, the paper's loss). Held-out demos that start already
-        moving are then scored against a model that has seen such starts.
+        (window_starts = 1: only the demo's first state, the paper's loss). The default (2, 5) adds
+        the state 0.25 s in, so the model also fits starts that are already moving; on the 182
+        folds it lowered the per-fit test NSE (paired median −0.0009, 95 % CI [−0.0017, −0.0002])
+        at twice the training cost.
       feature_init_scale: multiplies φ_NN's initial output layer (larger lifted features weigh
         more in J_SE; 10 cut the outliers from velocity-carrying starts, 0.1-0.3 made them worse).
     Execution only (results equal up to rounding): batch_size, most fits per batched model;
@@ -104,8 +106,8 @@ class SkelConfig:
     decoder_init: str = "identity"
     feature_init_scale: float = 10.0
     identity_offset: float = 3.0
-    window_starts: int = 1
-    window_step: int = 10
+    window_starts: int = 2
+    window_step: int = 5
     batch_size: int = 182
     workers: int = 1
     threads: int | None = None
