@@ -237,7 +237,7 @@ def fig4c_claims(out: Path) -> list[str]:
     listed = ", ".join(f"{m} {v:.3g}" if v is not None else f"{m} inf" for m, v in meds.items())
     lines = [f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
              f"({listed}) → **{agree}**"]
-    paper = dict(zip(("m2_linear", "m2_linear:c1=10", "m2_linear:c1=100", "m2_coupling:c1=100", "bc"), (4, 2, 1, 0, 5)))
+    paper = dict(zip(CLOSED_LOOP_METHODS, (4, 2, 1, 0, 5)))  # the paper's Fig. 4(c) caption, same order
     nse = [(r["method"], r["scenarios"].get("nominal", {}).get("nse_task_median")) for r in doc.get("records", [])]
     ours = {m: sum(v is None or v > 1 for k, v in nse if k == m) for m in dict.fromkeys(k for k, _ in nse)}
     lines.append("- Fig. 4(c): clipped outliers (nominal NSE > 1 or failed), paper / ours: " + ", ".join(
