@@ -68,8 +68,28 @@ def fit_seed(base_seed: int, shape: str, fold: int) -> int:
 
 
 @dataclass
-class SkelConfig:
-    """SKEL training configuration.
+class FitExecution:
+    """How a batched LASA fit runs; results are equal up to rounding whatever these are.
+    batch_size: most fits per batched model; workers: processes training batches concurrently;
+    threads: torch intra-op threads per process (None: leave the caller's setting); seed: base
+    seed of ``fit_seed``; progress: show a progress bar."""
+
+    batch_size: int = 182
+    workers: int = 1
+    threads: int | None = None
+    seed: int = 0
+    progress: bool = True
+
+    def check_execution(self) -> None:
+        """ConfigError unless batch_size >= 1, workers >= 1 and threads is None or >= 1."""
+        if self.batch_size < 1 or self.workers < 1 or (self.threads is not None and self.threads < 1):
+            raise ConfigError(f"need batch_size >= 1, workers >= 1 and threads None or >= 1; got "
+                              f"{self.batch_size}, {self.workers}, {self.threads}")
+
+
+@dataclass
+class SkelConfig(FitExecution):
+    """SKEL training configuration (execution fields: ``FitExecution``).
 
     Fixed by the paper / NOTES.md: n_z = N = 20, hidden (50, 50) ReLU for φ_NN and φ_L,
     alpha_rec = 1e3, eps = 1e-8, float64, Adam, loss Eq. 13 (``M1.loss``).
@@ -91,9 +111,6 @@ class SkelConfig:
         at twice the training cost.
       feature_init_scale: multiplies φ_NN's initial output layer (larger lifted features weigh
         more in J_SE; 10 cut the outliers from velocity-carrying starts, 0.1-0.3 made them worse).
-    Execution only (results equal up to rounding): batch_size, most fits per batched model;
-    workers, processes training batches concurrently; threads, torch intra-op threads per process
-    (None: leave the caller's setting).
     """
 
     epochs: int = 300
@@ -108,29 +125,22 @@ class SkelConfig:
     identity_offset: float = 3.0
     window_starts: int = 2
     window_step: int = 5
-    batch_size: int = 182
-    workers: int = 1
-    threads: int | None = None
-    seed: int = 0
-    progress: bool = True
     n_z: int = 20
     hidden: tuple[int, ...] = (50, 50)
     alpha_rec: float = 1e3
     eps: float = 1e-8
 
     def __post_init__(self) -> None:
+        self.check_execution()
         if self.init not in INITS:
             raise ConfigError(f"unknown init {self.init!r}; valid: {list(INITS)}")
         if self.decoder_init not in DECODER_INITS:
             raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: {list(DECODER_INITS)}")
-        if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1 and self.batch_size >= 1
+        if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1
                 and self.warmup_epochs >= 0 and self.window_starts >= 1 and self.window_step >= 1):
-            raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, batch_size >= 1, "
-                              f"warmup_epochs >= 0, window_starts >= 1, window_step >= 1; got {self.epochs}, "
-                              f"{self.lr}, {self.lr_final_ratio}, {self.batch_size}, {self.warmup_epochs}, "
-                              f"{self.window_starts}, {self.window_step}")
-        if self.workers < 1 or (self.threads is not None and self.threads < 1):
-            raise ConfigError(f"need workers >= 1 and threads None or >= 1; got {self.workers}, {self.threads}")
+            raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, warmup_epochs >= 0, "
+                              f"window_starts >= 1, window_step >= 1; got {self.epochs}, {self.lr}, "
+                              f"{self.lr_final_ratio}, {self.warmup_epochs}, {self.window_starts}, {self.window_step}")
         if not (0 < self.rho_init < 1 and self.lstsq_norm > 0 and self.identity_offset > 0
                 and self.feature_init_scale > 0):
             raise ConfigError(f"need 0 < rho_init < 1, lstsq_norm > 0, identity_offset > 0, feature_init_scale > 0; "

@@ -19,14 +19,14 @@ from dataclasses import dataclass
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
 from arm_imitation.koopman.soc import SOC, SOCConfig
-from arm_imitation.m1_lasa import N_X, FoldData, fit_seed, identity_decoder_init, pack, score
+from arm_imitation.m1_lasa import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
 from arm_imitation.m1_lasa_bench import BenchmarkRun, Method, plan_batches
 
 
 @dataclass
-class LkisBenchConfig:
-    """LKIS on LASA. Execution fields (batch_size, workers, threads, progress) as SkelConfig;
-    workers > 1 is accepted but batches run in this process."""
+class LkisBenchConfig(FitExecution):
+    """LKIS on LASA (execution fields: ``FitExecution``; workers > 1 is accepted but batches run in
+    this process)."""
 
     epochs: int = 400
     lr: float = 3e-3
@@ -37,37 +37,26 @@ class LkisBenchConfig:
     n_z: int = 20
     hidden: tuple[int, ...] = (50, 50)
     alpha_rec: float = 1e3
-    batch_size: int = 182
-    workers: int = 1
-    threads: int | None = None
-    seed: int = 0
-    progress: bool = True
 
     def __post_init__(self) -> None:
+        self.check_execution()
         if self.decoder_init not in ("identity", "default"):
             raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: ['identity', 'default']")
-        if self.batch_size < 1:
-            raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
         self.hidden = tuple(int(h) for h in self.hidden)
 
 
 @dataclass
-class SocBenchConfig:
-    """SOC on LASA: epochs = the fast-gradient iteration cap; lifting "poly" (degree) | "state"."""
+class SocBenchConfig(FitExecution):
+    """SOC on LASA: epochs = the fast-gradient iteration cap; lifting "poly" (degree) | "state".
+    Execution fields: ``FitExecution``."""
 
     epochs: int = 2000
     lifting: str = "poly"
     degree: int = 2
-    batch_size: int = 182
-    workers: int = 1
-    threads: int | None = None
-    seed: int = 0
-    progress: bool = True
 
     def __post_init__(self) -> None:
+        self.check_execution()
         SOCConfig(n_models=1, n_x=N_X, lifting=self.lifting, degree=self.degree, iters=self.epochs)  # validates
-        if self.batch_size < 1:
-            raise ConfigError(f"batch_size must be >= 1, got {self.batch_size}")
 
 
 def _fill(run: BenchmarkRun, method: str, cfg, folds, idx, b, model, seconds, final_loss) -> None:
