@@ -103,17 +103,18 @@ def jobs(cfg: StudyConfig) -> list[Job]:
             for seed in cfg.seeds for k in cfg.folds]
 
 
-def ensure_demos(work: Path, variant: str, shape: str) -> Path:
-    """``work/demos/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults)."""
+def ensure_demos(root: Path, variant: str, shape: str) -> Path:
+    """``root/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults),
+    recorded unless an earlier complete recording left its marker file there."""
     from arm_imitation.arm import ArmConfig
     from arm_imitation.record import record
     from arm_imitation.recorder import RecordConfig
 
-    folder = work / "demos" / variant / shape
+    folder = root / variant / shape
     if not (folder / MARKER).exists():
         t0 = time.perf_counter()
         rows = record(RecordConfig(arm=ArmConfig(variant=variant)), [shape], list(range(7)),
-                      work / "demos" / variant, workers=1, progress=False)
+                      root / variant, workers=1, progress=False)
         atomic_write_json(folder / MARKER, {"shape": shape, "variant": variant, "n_files": len(rows),
                                             "wall_s": time.perf_counter() - t0})
     return folder
@@ -179,7 +180,7 @@ def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
         rec = json.loads(cache.read_text())
         if rec.get("key") == key:
             return rec
-    folder = ensure_demos(work, job.variant, job.shape)
+    folder = ensure_demos(work / "demos", job.variant, job.shape)
     t0 = time.perf_counter()
     train_info = _train(job, folder, cfg)
     summary = summarize_metrics(_evaluate(run, folder, cfg))

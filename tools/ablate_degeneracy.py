@@ -13,7 +13,6 @@ data, and the two imitation terms at the end.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from arm_imitation import methods  # noqa: E402
+from arm_imitation.atomic import atomic_write_json  # noqa: E402
 from arm_imitation.checkpoint import load_policy_files  # noqa: E402
 from arm_imitation.dataset import DatasetConfig, load_dataset  # noqa: E402
 from arm_imitation.run_config import TrainSettings  # noqa: E402
@@ -78,8 +78,7 @@ def main() -> int:
         print(f"{name:32} {row['iterations']:5d} {row['train_rmse_nm']:10.4f} {row['heldout_rmse_nm']:9.4f} "
               f"{g['B_norm']:8.3g} {g['K_norm']:8.3g} {g['median_exp_s']:8.3g} {row['sl_imit']:9.3g} "
               f"{row['u_imit']:9.3g}", flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ablation.json").write_text(json.dumps(rows, indent=1))
+    atomic_write_json(args.out / "ablation.json", rows)
     return 0
 
 

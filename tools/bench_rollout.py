@@ -17,7 +17,6 @@ Without --run it records Angle demos 0..2 to a temp folder and trains a small M2
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -27,6 +26,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
+from arm_imitation.atomic import atomic_write_json
 from arm_imitation.mcap_io import read_demo
 from arm_imitation.rollout import EngineConfig, RolloutBatch, simulate
 from arm_imitation.rollout_plant import plant_from_demo
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
               f"of ceiling; {r['physics_steps']:,} steps in {r['wall_s']:.3f} s)")
     rows["replay_final_state_max_abs_diff"] = mismatch
     if args.json:
-        args.json.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}, indent=1))
+        atomic_write_json(args.json, {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows})
     return 0
 
 

@@ -246,7 +246,7 @@ def run_jobs(todo: list[Job], work: Path, cfg: StudyConfig, workers: int):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     for variant, shape in dict.fromkeys((j.variant, j.shape) for j in todo):
-        ensure_demos(work, variant, shape)
+        ensure_demos(work / "demos", variant, shape)
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         yield from (f.result() for f in as_completed([pool.submit(run_job, job, work, cfg) for job in todo]))
 

@@ -19,24 +19,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from arm_imitation.atomic import atomic_write_json  # noqa: E402
 from arm_imitation.run_config import TrainSettings  # noqa: E402
+from arm_imitation.study import ensure_demos  # noqa: E402
 from arm_imitation.train import train  # noqa: E402
 
 DEFAULT_SHAPES = ("Angle", "CShape", "Sine", "WShape", "GShape", "Leaf_1", "Snake", "Worm")
 METHODS = {"m2_coupling": dict(method="m2", alpha="coupling"), "m2_linear": dict(method="m2", alpha="linear"),
            "bc": dict(method="bc")}
-
-
-def ensure_demos(root: Path, variant: str, shape: str) -> Path:
-    folder = root / variant / shape
-    if not any(folder.glob("demo_*.mcap")):
-        from arm_imitation.arm import ArmConfig
-        from arm_imitation.recorder import DemoRecorder, RecordConfig
-
-        rec = DemoRecorder(RecordConfig(arm=ArmConfig(variant=variant)))
-        for k in range(7):
-            rec.record(shape, k, root / variant)
-    return folder
 
 
 def run_one(folder: Path, out: Path, method: str, args) -> dict:
@@ -84,8 +74,7 @@ def main() -> int:
                       f"{rec['train_s']:7.1f} {rec['ms_per_iter']:6.1f} {rec['train_rmse_nm']:10.4f} "
                       f"{rec['heldout_rmse_nm']:9.4f} {rec['heldout_clean_rmse_nm']:10.4f} "
                       f"{rec['heldout_nse_dev']:11.4f} {rho:>9}", flush=True)
-                args.out.mkdir(parents=True, exist_ok=True)
-                (args.out / "results.json").write_text(json.dumps(rows, indent=1))
+                atomic_write_json(args.out / "results.json", rows)
     return 0
 
 
