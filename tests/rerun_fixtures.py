@@ -15,8 +15,8 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from arm_imitation.arm import Arm, ArmConfig
-from arm_imitation.observer import RolloutBatchInfo, RolloutStep
+from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
 
 GOAL_Q = np.array([0.4, 1.2])
 KP, KD = 10.0, 1.0

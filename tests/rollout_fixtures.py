@@ -7,8 +7,8 @@ import numpy as np
 
 from train_fixtures import SHAPE, tiny_demos, trained_run
 
-from arm_imitation.arm import ArmConfig, build_xml
-from arm_imitation.rollout_plant import plant_from_demo
+from arm_imitation.sim.arm import ArmConfig, build_xml
+from arm_imitation.sim.plant import plant_from_demo
 
 
 def demo_dir():
@@ -27,7 +27,7 @@ def bc_run():
 
 
 def heldout_record():
-    from arm_imitation.mcap_io import read_demo
+    from arm_imitation.data.writer import read_demo
 
     return read_demo(demo_dir() / "demo_2.mcap")
 

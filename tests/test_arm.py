@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.arm import VARIANTS, Arm, ArmConfig, build_xml, capsule_inertia, check_warnings
+from arm_imitation.sim.arm import VARIANTS, Arm, ArmConfig, build_xml, capsule_inertia, check_warnings
 from arm_imitation.errors import ConfigError, SimulationError
 
 

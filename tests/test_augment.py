@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arm_imitation.augment import (
+from arm_imitation.data.augment import (
     AugmentConfig, disc_offset, episode_seed, split_tag, start_offset, torque_noise,
 )
 from arm_imitation.errors import ConfigError

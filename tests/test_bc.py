@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from arm_imitation import methods
-from arm_imitation.bc import BC, BCConfig
-from arm_imitation.dataset import DatasetConfig, load_dataset, padded
+from arm_imitation.learn.policies import m2 as methods
+from arm_imitation.learn.policies.bc import BC, BCConfig
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
 
 from train_fixtures import SHAPE, tiny_demos
 

@@ -10,8 +10,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
-from arm_imitation.cdr import FixedLayout
-from arm_imitation.mcap_schema import (
+from arm_imitation.data.cdr import FixedLayout
+from arm_imitation.data.schema import (
     JOINT_STATE, POINT_STAMPED, joint_state_layout, point_stamped_layout, schema_text,
 )
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from arm_imitation.atomic import atomic_write_json
-from arm_imitation import checkpoint as ck
+from arm_imitation.learn import checkpoint as ck
 from arm_imitation.errors import CheckpointError
 
 

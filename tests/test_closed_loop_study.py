@@ -12,16 +12,15 @@ from pathlib import Path
 import pytest
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_argv
+from arm_imitation.paper.closed_loop.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("closed_loop_study", ROOT / "tools" / "closed_loop_study.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from arm_imitation.paper.closed_loop import report
+
+    return report
 
 
 def test_parse_method_specs_map_to_train_policy_flags():
@@ -31,7 +30,7 @@ def test_parse_method_specs_map_to_train_policy_flags():
     assert spec.slug == "m2_linear-c1=10-n-z=12"
     job = Job("Angle", "vertical", spec, 3, 5)
     argv = train_argv(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
-    from arm_imitation.train import build_parser, settings_from_args
+    from arm_imitation.cli.train_policy import build_parser, settings_from_args
 
     s = settings_from_args(build_parser().parse_args(argv))
     assert (s.method, s.alpha, s.c[0], s.n_z, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, (5,), 3)

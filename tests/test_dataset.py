@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.dataset import (DatasetConfig, build_dataset, file_hashes, load_dataset, padded,
+from arm_imitation.learn.dataset import (DatasetConfig, build_dataset, file_hashes, load_dataset, padded,
                                    state_from_joints, task_map_from_mjcf)
 from arm_imitation.errors import ConfigError
-from arm_imitation.kinematics import TwoLinkKinematics
-from arm_imitation.mcap_io import read_demo_dir
+from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.data.writer import read_demo_dir
 
 from train_fixtures import DEMOS, SHAPE, tiny_demos
 

@@ -4,12 +4,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.arm import Arm, ArmConfig
+from arm_imitation.sim.arm import Arm, ArmConfig
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
-from arm_imitation.expert import ComputedTorqueExpert, ExpertConfig, run_episode
-from arm_imitation.lasa import SHAPES, load_shape
-from arm_imitation.reference import RetimedPath, hold_reference, sample_path
-from arm_imitation.workspace import WorkspaceMap
+from arm_imitation.sim.expert import ComputedTorqueExpert, ExpertConfig, run_episode
+from arm_imitation.task.lasa import SHAPES, load_shape
+from arm_imitation.task.reference import RetimedPath, hold_reference, sample_path
+from arm_imitation.task.workspace import WorkspaceMap
 
 WMAP = WorkspaceMap()
 

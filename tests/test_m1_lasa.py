@@ -10,15 +10,14 @@ import pytest
 import torch
 from scipy.interpolate import CubicSpline
 
-from arm_imitation import lasa
-from arm_imitation import m1_lasa as ml
-from arm_imitation import m1_lasa_bench as mb
+from arm_imitation.task import lasa
+from arm_imitation.paper.m1 import skel as ml
+from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.errors import ConfigError, UnknownShapeError
 from arm_imitation.koopman.converse import least_squares_A, shrink_to_schur
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tools"))
-import lasa_m1_benchmark as bench  # noqa: E402
+from arm_imitation.paper.m1 import benchmark as bench  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -246,7 +245,7 @@ def test_cli_options_override_config_fields():
 
 
 def test_pure_module_imports_no_simulator_or_plotting():
-    code = ("import sys; import arm_imitation.m1_lasa; "
+    code = ("import sys; import arm_imitation.paper.m1.skel; "
             "print(sorted(m for m in ('mujoco', 'mcap', 'rerun', 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"

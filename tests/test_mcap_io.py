@@ -19,10 +19,11 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer
 
-from arm_imitation import atomic, mcap_io
-from arm_imitation.demo_record import ARRAY_FIELDS
+from arm_imitation import atomic
+from arm_imitation.data import writer as mcap_io
+from arm_imitation.data.demo import ARRAY_FIELDS
 from arm_imitation.errors import ConfigError, McapReadError
-from arm_imitation.mcap_io import (
+from arm_imitation.data.writer import (
     REQUIRED_METADATA_KEYS, DemoRecord, demo_paths, read_demo, read_demo_dir, time_grid, write_demo,
 )
 

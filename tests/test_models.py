@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.arm import Arm, ArmConfig, capsule_inertia, capsule_mass
+from arm_imitation.sim.arm import Arm, ArmConfig, capsule_inertia, capsule_mass
 
 MODELS = Path(__file__).resolve().parents[1] / "models" / "two_link_arm"
 GRAVITY = {"two_link_arm.xml": (0, 0, -9.81), "scene.xml": (0, -9.81, 0), "scene_table.xml": (0, 0, -9.81)}

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.paired_stats import bootstrap_median_ci, paired_comparison, paired_differences, wilcoxon_p
+from arm_imitation.eval.stats import bootstrap_median_ci, paired_comparison, paired_differences, wilcoxon_p
 
 
 def shifted_pairs(shift: float, n: int = 182, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:

@@ -6,8 +6,8 @@ import pytest
 
 from rollout_fixtures import heldout_record, m2_run, table_plant
 
-from arm_imitation.plant_check import PlantCheckConfig, linearise, one_period, plant_check
-from arm_imitation.rollout_plant import JointPD, plant_from_demo
+from arm_imitation.eval.plant_check import PlantCheckConfig, linearise, one_period, plant_check
+from arm_imitation.sim.plant import JointPD, plant_from_demo
 
 
 def analytic_closed_loop(plant, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
@@ -69,7 +69,7 @@ def test_equilibrium_offset_of_a_biased_controller():
 
 
 def test_real_checkpoint_plant_check():
-    from arm_imitation.policy import load_policy
+    from arm_imitation.learn.deploy import load_policy
 
     rec = heldout_record()
     plant = plant_from_demo(rec.mjcf_xml, rec.metadata)

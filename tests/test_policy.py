@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from arm_imitation import methods
-from arm_imitation.checkpoint import load_policy_files
-from arm_imitation.dataset import DatasetConfig, load_dataset
+from arm_imitation.learn.policies import m2 as methods
+from arm_imitation.learn.checkpoint import load_policy_files
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset
 from arm_imitation.errors import CheckpointError, DataShapeError
-from arm_imitation.policy import load_policy
+from arm_imitation.learn.deploy import load_policy
 
 from train_fixtures import SHAPE, tiny_demos, trained_run
 

@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.arm import ArmConfig, build_xml
-from arm_imitation.kinematics import TwoLinkKinematics
-from arm_imitation.mcap_io import REQUIRED_METADATA_KEYS, read_demo, read_demo_dir
-from arm_imitation.record import build_parser, main
+from arm_imitation.sim.arm import ArmConfig, build_xml
+from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.data.writer import REQUIRED_METADATA_KEYS, read_demo, read_demo_dir
+from arm_imitation.cli.record_demos import build_parser, main
 
 KIN = TwoLinkKinematics(0.30, 0.25)
 GOAL = np.array([0.30, 0.15])

@@ -5,12 +5,12 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.kinematics import TwoLinkKinematics
-from arm_imitation.lasa import SHAPES, load_shape
-from arm_imitation.reference import (
+from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.task.lasa import SHAPES, load_shape
+from arm_imitation.task.reference import (
     ReferenceConfig, RetimedPath, control_times, hold_reference, sample_path, smootherstep,
 )
-from arm_imitation.workspace import WorkspaceMap
+from arm_imitation.task.workspace import WorkspaceMap
 
 KIN = TwoLinkKinematics(0.30, 0.25)
 WMAP = WorkspaceMap()

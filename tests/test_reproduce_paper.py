@@ -56,7 +56,7 @@ def test_fig4ab_step_report_and_skip(tmp_path):
     assert "| lkis | test | 7 | 0.3700 |" in report  # median of base + shift, computed by hand
     assert "LKIS has 15 of 182 test NSE > 1: paper 15, ours 2 of 7 (ours fewer) → **DISAGREE**" in report
     assert "LKIS alone has the most test NSE > 1" in report and "ours lkis (2) → **agree**" in report
-    assert "tools/compare_m1_baselines.py --run skel=" in report and "Not run yet." in report  # other steps
+    assert "-m arm_imitation.paper.m1.compare --run skel=" in report and "Not run yet." in report  # other steps
     log = json.loads((out / "fig4ab" / "reproduce_log.json").read_text())
     assert log["compare"]["status"] == "ran" and log["skel"]["status"] == "skipped"
     wall = log["compare"]["wall_s"]

@@ -11,11 +11,11 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.rerun_columns import (scalars_column, seconds_to_ns, strips_column, time_indexes,
+from arm_imitation.viz.columns import (scalars_column, seconds_to_ns, strips_column, time_indexes,
                                          transform_columns)
-from arm_imitation.rerun_geometry import (archetype, capsule_start, quat_rotate, read_geometry,
+from arm_imitation.viz.geometry import (archetype, capsule_start, quat_rotate, read_geometry,
                                           static_archetypes, wxyz_to_xyzw)
-from arm_imitation.rerun_scores import any_values, scores_markdown
+from arm_imitation.viz.scores import any_values, scores_markdown
 
 # Every primitive kind, off-centre and rotated, on a hinged and a welded body, plus a skipped plane.
 ZOO = """

@@ -13,8 +13,8 @@ from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.rerun_layout import TORQUE_SERIES, rollout_root
-from arm_imitation.rerun_log import RerunConfig, RerunObserver
+from arm_imitation.viz.layout import TORQUE_SERIES, rollout_root
+from arm_imitation.viz.observer import RerunConfig, RerunObserver
 from rerun_fixtures import blueprint_queries, default_scores, drive, read_rrd, simulate_batch, static, temporal
 
 

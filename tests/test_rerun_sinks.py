@@ -18,9 +18,9 @@ import pytest
 import rerun_cli
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.rerun_layout import rollout_root
-from arm_imitation.rerun_log import RerunConfig, RerunObserver, ViewerUnavailableWarning
-from arm_imitation.rerun_sinks import parse_grpc_url, port_listening
+from arm_imitation.viz.layout import rollout_root
+from arm_imitation.viz.observer import RerunConfig, RerunObserver, ViewerUnavailableWarning
+from arm_imitation.viz.sinks import parse_grpc_url, port_listening
 from rerun_fixtures import drive, free_port, read_rrd, simulate_batch, temporal
 
 # The CLI binary itself, not the .venv/bin/rerun Python wrapper (which would be the PID we signal).

@@ -9,9 +9,9 @@ import pytest
 from rollout_fixtures import ReplayPolicy, RowwisePolicy, demo_dir, heldout_record, m2_run, table_plant
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.observer import RolloutBatchInfo, RolloutStep
-from arm_imitation.rollout import EngineConfig, RolloutBatch, simulate
-from arm_imitation.rollout_plant import JointPD, plant_from_demo
+from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
+from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
+from arm_imitation.sim.plant import JointPD, plant_from_demo
 
 
 def _batch(q0, qd0=None, n_steps=20, **kw):
@@ -45,7 +45,7 @@ def test_plant_from_demo_matches_metadata(vertical):
 
 def test_replaying_recorded_torques_reproduces_every_demo_bitwise():
     """Same MJCF, control period, substeps and ZOH as the recorder: the recorded states come back exactly."""
-    from arm_imitation.mcap_io import read_demo_dir
+    from arm_imitation.data.writer import read_demo_dir
 
     for rec in read_demo_dir(demo_dir())[:4]:  # demo 0: clean, goal0, noise0, perturb0
         plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
@@ -66,7 +66,7 @@ def test_zero_policy_on_table_arm_stays_at_rest():
 
 def test_engine_equals_plain_mjdata_loop_with_real_policy(vertical):
     rec, plant = vertical
-    from arm_imitation.policy import load_policy
+    from arm_imitation.learn.deploy import load_policy
 
     policy = load_policy(m2_run())
     res = simulate(plant, policy, _batch(rec.q[0], rec.qd[0], 30), EngineConfig(threads=1))
@@ -86,7 +86,7 @@ def test_engine_equals_plain_mjdata_loop_with_real_policy(vertical):
 
 def test_lockstep_batch_equals_one_at_a_time(vertical):
     rec, plant = vertical
-    from arm_imitation.policy import load_policy
+    from arm_imitation.learn.deploy import load_policy
 
     policy = load_policy(m2_run())
     rng = np.random.default_rng(0)
@@ -115,7 +115,7 @@ def test_failures_are_flagged_not_raised(tmp_path, monkeypatch):
     alone = simulate(plant, pd, _batch(q0[[0, 2]], qd0[[0, 2]], 12), EngineConfig(threads=1))
     np.testing.assert_array_equal(alone.q, res.q[[0, 2]])  # healthy rollouts are unaffected
 
-    from arm_imitation.rollout import Push
+    from arm_imitation.sim.engine import Push
 
     blow = Push("forearm", 3, 1, (1e14, 0.0, 0.0))  # MuJoCo resets the exploding state and warns
     res = simulate(plant, pd, _batch(q0[:2], n_steps=8, pushes=(None, blow)), EngineConfig(threads=1))
@@ -187,7 +187,7 @@ def test_batch_validation():
     with pytest.raises(ConfigError):
         RolloutBatch(("a",), ("x",), np.zeros((1, 2)), np.zeros((1, 2)), 5, model_index=np.array([1]))
     plant = table_plant()
-    from arm_imitation.rollout import Push
+    from arm_imitation.sim.engine import Push
 
     with pytest.raises(ConfigError, match="valid bodies"):
         simulate(plant, JointPD(plant.q_goal, 0, 0),

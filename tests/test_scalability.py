@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from arm_imitation import scalability as sc
+from arm_imitation.paper import scalability as sc
 from arm_imitation.errors import ConfigError
 
 

@@ -9,9 +9,9 @@ import pytest
 from rollout_fixtures import RowwisePolicy, heldout_record, table_plant
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.rollout import EngineConfig, Push, RolloutBatch, simulate
-from arm_imitation.rollout_plant import JointPD, plant_from_demo, scaled_model
-from arm_imitation.scenarios import (SCENARIOS, ScenarioConfig, build_batch, demo_case, mismatch_models,
+from arm_imitation.sim.engine import EngineConfig, Push, RolloutBatch, simulate
+from arm_imitation.sim.plant import JointPD, plant_from_demo, scaled_model
+from arm_imitation.eval.scenarios import (SCENARIOS, ScenarioConfig, build_batch, demo_case, mismatch_models,
                                      perturbed_starts, push_schedule)
 
 
@@ -123,7 +123,7 @@ def test_lockstep_with_real_policy_all_scenarios_bitwise(plant_case):
     """A batch with every scenario equals each rollout run alone (bitwise; row-wise policy evaluation)."""
     from rollout_fixtures import m2_run
 
-    from arm_imitation.policy import load_policy
+    from arm_imitation.learn.deploy import load_policy
 
     plant, case = plant_case
     policy = RowwisePolicy(load_policy(m2_run()))

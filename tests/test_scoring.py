@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.scoring import (Criteria, ScoreInput, aggregate, bootstrap_median_ci, converged, dtw_distance,
+from arm_imitation.eval.scoring import (Criteria, ScoreInput, aggregate, bootstrap_median_ci, converged, dtw_distance,
                                    dtw_per_sample_mm, lyapunov_scores, nse, path_rms_mm, score, task_state)
 
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from arm_imitation.errors import ConfigError, UnreachableMappingError
-from arm_imitation.kinematics import TwoLinkKinematics
-from arm_imitation.lasa import SHAPES, load_shape
-from arm_imitation.workspace import ReachabilityLimits, WorkspaceMap, check_reachable, safe_annulus
+from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.task.lasa import SHAPES, load_shape
+from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap, check_reachable, safe_annulus
 
 KIN = TwoLinkKinematics(0.30, 0.25)
 

@@ -15,8 +15,8 @@ DEMOS = (0, 1, 2)
 def tiny_demos() -> Path:
     """DIR/Angle with demos 0..2, each clean + noise0 + perturb0 + goal0 (12 MCAP files)."""
     if "demos" not in _CACHE:
-        from arm_imitation.augment import AugmentConfig
-        from arm_imitation.recorder import DemoRecorder, RecordConfig
+        from arm_imitation.data.augment import AugmentConfig
+        from arm_imitation.data.recorder import DemoRecorder, RecordConfig
 
         out = Path(tempfile.mkdtemp(prefix="arm_imitation_train_demos_"))
         cfg = RecordConfig(augment=AugmentConfig(n_noise=1, n_perturb=1, n_goal=1, goal_duration=1.5))
@@ -29,7 +29,7 @@ def tiny_demos() -> Path:
 
 def tiny_settings(out: Path, **kw):
     """Fast TrainSettings on the tiny demos (small lifted space, a few dozen iterations)."""
-    from arm_imitation.run_config import TrainSettings
+    from arm_imitation.learn.config import TrainSettings
 
     base = dict(demo_dir=tiny_demos() / SHAPE, out=Path(out), n_z=8, max_iters=30, patience=0, progress=False,
                 lr=3e-3, warmup=20)
@@ -40,7 +40,7 @@ def tiny_settings(out: Path, **kw):
 def trained_run(name: str, **kw) -> Path:
     """A finished run directory, trained once per session per name."""
     if name not in _CACHE:
-        from arm_imitation.train import train
+        from arm_imitation.cli.train_policy import train
 
         out = Path(tempfile.mkdtemp(prefix=f"arm_imitation_run_{name}_")) / "run"
         code, _ = train(tiny_settings(out, **kw))

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from arm_imitation.demo_record import ARRAY_FIELDS, REQUIRED_METADATA_KEYS, DemoRecord, time_grid
-from arm_imitation.mcap_io import encode_topics, read_demo, write_demo
-from arm_imitation.mcap_schema import JOINT_STATE, schema_text
+from arm_imitation.data.demo import ARRAY_FIELDS, REQUIRED_METADATA_KEYS, DemoRecord, time_grid
+from arm_imitation.data.writer import encode_topics, read_demo, write_demo
+from arm_imitation.data.schema import JOINT_STATE, schema_text
 
 
 def _record(n_steps: int) -> DemoRecord:

@@ -11,9 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from arm_imitation.policy import load_policy  # noqa: E402
+from arm_imitation.learn.deploy import load_policy  # noqa: E402
 
 
 def per_call_us(fn, reps: int) -> float:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 
 def _run(out: Path, workers: int, extra: list[str]) -> float:
-    cmd = [sys.executable, "-m", "arm_imitation.record", "--all", "--out", str(out), "--workers",
+    cmd = [sys.executable, "-m", "arm_imitation.cli.record_demos", "--all", "--out", str(out), "--workers",
            str(workers), "--no-progress", "--summary-json", str(out / "summary.json"), *extra]
     load = os.getloadavg()[0]
     start = time.perf_counter()
@@ -39,7 +39,7 @@ def _run(out: Path, workers: int, extra: list[str]) -> float:
 
 
 def _report(out: Path, wall: float, workers: int) -> bool:
-    from arm_imitation.mcap_io import read_demo
+    from arm_imitation.data.writer import read_demo
 
     summary = json.loads((out / "summary.json").read_text())
     clean = [e for e in summary["episodes"] if e["tag"] == "clean"]

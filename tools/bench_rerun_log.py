@@ -24,9 +24,9 @@ os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from arm_imitation.arm import Arm, ArmConfig  # noqa: E402
-from arm_imitation.observer import RolloutBatchInfo, RolloutStep  # noqa: E402
-from arm_imitation.rerun_log import RerunConfig, RerunObserver  # noqa: E402
+from arm_imitation.sim.arm import Arm, ArmConfig  # noqa: E402
+from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep  # noqa: E402
+from arm_imitation.viz.observer import RerunConfig, RerunObserver  # noqa: E402
 
 GOAL_Q = np.array([0.4, 1.2])
 

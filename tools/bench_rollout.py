@@ -27,18 +27,18 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from arm_imitation.atomic import atomic_write_json
-from arm_imitation.mcap_io import read_demo
-from arm_imitation.rollout import EngineConfig, RolloutBatch, simulate
-from arm_imitation.rollout_plant import plant_from_demo
-from arm_imitation.scenarios import ScenarioConfig, demo_case, perturbed_starts
+from arm_imitation.data.writer import read_demo
+from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
+from arm_imitation.sim.plant import plant_from_demo
+from arm_imitation.eval.scenarios import ScenarioConfig, demo_case, perturbed_starts
 
 
 def make_run(tmp: Path, iters: int) -> tuple[Path, Path]:
     """Record Angle demos 0..2 (with excitation) and train a small M2 policy; (run dir, demo dir)."""
-    from arm_imitation.augment import AugmentConfig
-    from arm_imitation.recorder import DemoRecorder, RecordConfig
-    from arm_imitation.run_config import TrainSettings
-    from arm_imitation.train import train
+    from arm_imitation.data.augment import AugmentConfig
+    from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+    from arm_imitation.learn.config import TrainSettings
+    from arm_imitation.cli.train_policy import train
 
     rec = DemoRecorder(RecordConfig(augment=AugmentConfig(n_noise=1, n_perturb=1, n_goal=1)))
     for k in range(3):
@@ -90,7 +90,7 @@ def parse_args(argv):
 
 def setup(args):
     """(plant, policy, q0, qd0): the run's held-out demo arm and ``--batch`` perturbed starts."""
-    from arm_imitation.policy import load_policy
+    from arm_imitation.learn.deploy import load_policy
 
     with tempfile.TemporaryDirectory() as tmp:
         run, demos = (args.run, args.demos) if args.run else make_run(Path(tmp), args.iters)

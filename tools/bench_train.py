@@ -14,14 +14,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from arm_imitation.run_config import TrainSettings  # noqa: E402
-from arm_imitation.train import train  # noqa: E402
+from arm_imitation.learn.config import TrainSettings  # noqa: E402
+from arm_imitation.cli.train_policy import train  # noqa: E402
 
 
 def record_default(shape: str) -> Path:
-    from arm_imitation.recorder import DemoRecorder, RecordConfig
+    from arm_imitation.data.recorder import DemoRecorder, RecordConfig
 
     root = Path(tempfile.mkdtemp(prefix="bench_train_demos_"))
     rec = DemoRecorder(RecordConfig())

@@ -1,0 +1,202 @@
+"""`record-demos`: track LASA shapes with the MuJoCo arm's computed-torque expert, write MCAP files.
+
+Output: ``<out>/<Shape>/demo_<k>.mcap`` (clean) and ``demo_<k>_<tag><j>.mcap`` (excitation episodes,
+see :mod:`arm_imitation.data.augment`). Every demo and start is checked for reachability before any
+simulation, so a bad mapping writes nothing. Exit codes: 0 ok, 1 simulation/saturation failure,
+2 bad input (unknown shape, unreachable mapping, invalid option).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from tqdm import tqdm
+
+from arm_imitation.sim.arm import VARIANTS, ArmConfig
+from arm_imitation.atomic import atomic_write_json
+from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
+from arm_imitation.errors import ArmImitationError, ConfigError, SimulationError, TorqueSaturationError
+from arm_imitation.sim.expert import ExpertConfig
+from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
+from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
+from arm_imitation.task.reference import ReferenceConfig
+from arm_imitation.data.summary import format_table, summarize, worst_clean
+from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
+
+
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """All options of `record-demos` (cli.py only delegates to :func:`main`)."""
+    p = argparse.ArgumentParser(prog="record-demos", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--shape", action="append", metavar="NAME", help="LASA shape (repeatable)")
+    which.add_argument("--all", action="store_true", help=f"all {len(SHAPES)} shapes")
+    p.add_argument("--demo", action="append", type=int, metavar="K", help="demo index 0..6 (repeatable; default all)")
+    p.add_argument("--out", type=Path, default=Path("demos"), help="output folder")
+    p.add_argument("--variant", choices=VARIANTS, default="vertical",
+                   help="vertical: gravity in the arm plane; table: perpendicular to it")
+    p.add_argument("--control-period", type=float, default=0.05, help="s, zero-order-hold period")
+    p.add_argument("--timestep", type=float, default=0.002, help="s, physics step (divides the period)")
+    p.add_argument("--scale", type=float, default=0.003, help="workspace m per LASA mm")
+    p.add_argument("--goal", type=float, nargs=2, default=(0.30, 0.15), metavar=("X", "Y"), help="goal, m")
+    p.add_argument("--singularity-margin", type=float, default=0.3, help="rad kept from elbow singularities")
+    p.add_argument("--kp", type=float, default=100.0, help="1/s^2, position gain (acceleration units)")
+    p.add_argument("--kd", type=float, default=20.0, help="1/s, velocity gain")
+    p.add_argument("--ramp-time", type=float, default=0.5, help="s, smooth start/stop of the reference")
+    p.add_argument("--settle-time", type=float, default=1.0, help="s recorded at rest at the goal")
+    p.add_argument("--strict-saturation", action="store_true", help="fail instead of clipping the expert")
+    aug = p.add_argument_group("excitation episodes")
+    aug.add_argument("--augment", default="all", metavar="KINDS",
+                     help=f"'all', 'none', or a comma list of {','.join(AUGMENT_KINDS)}")
+    for kind in AUGMENT_KINDS:
+        aug.add_argument(f"--n-{kind}", type=int, default=2, help=f"{kind} episodes per demo")
+    aug.add_argument("--noise-scale", type=float, default=1.0, help="noise std / clean torque std")
+    aug.add_argument("--perturb-radius", type=float, default=0.02, help="m, start offset radius")
+    aug.add_argument("--goal-radius", type=float, default=0.015, help="m, goal offset radius")
+    aug.add_argument("--goal-duration", type=float, default=2.0, help="s per goal-regulation episode")
+    p.add_argument("--seed", type=int, default=0, help="run seed (each episode derives its own)")
+    p.add_argument("--workers", type=int, default=_default_workers(), help="processes")
+    p.add_argument("--summary-json", type=Path, metavar="PATH", help="also write the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def _augment_kinds(text: str) -> tuple[str, ...]:
+    if text == "all":
+        return AUGMENT_KINDS
+    if text == "none":
+        return ()
+    return tuple(k.strip() for k in text.split(",") if k.strip())
+
+
+def config_from_args(args: argparse.Namespace) -> RecordConfig:
+    """Validated configuration from parsed options (raises ConfigError)."""
+    augment = AugmentConfig.only(
+        _augment_kinds(args.augment), n_noise=args.n_noise, n_perturb=args.n_perturb,
+        n_goal=args.n_goal, noise_scale=args.noise_scale, perturb_radius=args.perturb_radius,
+        goal_radius=args.goal_radius, goal_duration=args.goal_duration)
+    cfg = RecordConfig(
+        arm=ArmConfig(variant=args.variant, timestep=args.timestep),
+        expert=ExpertConfig(kp=args.kp, kd=args.kd, control_period=args.control_period,
+                            on_saturation="raise" if args.strict_saturation else "clip"),
+        workspace=WorkspaceMap(goal=tuple(args.goal), scale=args.scale),
+        limits=ReachabilityLimits(singularity_margin=args.singularity_margin),
+        reference=ReferenceConfig(ramp_time=args.ramp_time, settle_time=args.settle_time),
+        augment=augment, seed=args.seed)
+    cfg.expert.substeps(cfg.arm.timestep)
+    return cfg
+
+
+def _selection(args: argparse.Namespace) -> tuple[list[str], list[int]]:
+    shapes = list(SHAPES) if args.all else [check_shape_name(s) for s in dict.fromkeys(args.shape)]
+    demos = sorted(set(args.demo)) if args.demo else list(range(N_DEMOS))
+    bad = [k for k in demos if not 0 <= k < N_DEMOS]
+    if bad:
+        raise ConfigError(f"demo indices must be in 0..{N_DEMOS - 1}, got {bad}")
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    return shapes, demos
+
+
+_RECORDER: DemoRecorder | None = None
+
+
+def _init_worker(cfg: RecordConfig, xml: str) -> None:
+    global _RECORDER
+    _RECORDER = DemoRecorder(cfg, xml)
+
+
+def _task(job: tuple[str, int, str]) -> list[EpisodeStats]:
+    shape, k, out = job
+    return _RECORDER.record(shape, k, Path(out))
+
+
+def record(cfg: RecordConfig, shapes: list[str], demos: list[int], out: Path,
+           workers: int = 1, progress: bool = True) -> list[EpisodeStats]:
+    """Check every (shape, demo), then record them on ``workers`` processes; stats of every file."""
+    plans = {(s, k): plan_demo(cfg, s, k) for s in shapes for k in demos}  # fails before writing
+    jobs = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
+    jobs = [(s, k, str(out)) for s, k in jobs]
+    recorder = DemoRecorder(cfg)
+    rows: list[EpisodeStats] = []
+    bar = tqdm(total=len(jobs), unit="demo", desc="record-demos", disable=not progress)
+    if workers <= 1 or len(jobs) == 1:
+        _init_worker(cfg, recorder.arm.xml)
+        for job in jobs:
+            rows += _task(job)
+            bar.update()
+    else:
+        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+        with ctx.Pool(min(workers, len(jobs)), _init_worker, (cfg, recorder.arm.xml)) as pool:
+            for result in pool.imap_unordered(_task, jobs):
+                rows += result
+                bar.update()
+    bar.close()
+    return sorted(rows, key=lambda r: (SHAPES.index(r.shape), r.demo_index, r.tag != "clean", r.tag))
+
+
+def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[EpisodeStats]) -> list[Path]:
+    """Delete episode files of the recorded (shape, demo) pairs that this run did not write.
+
+    E.g. ``demo_3_noise1.mcap`` left by an earlier run with more augmentation: a folder mixing runs
+    with other settings would be a silently inconsistent dataset. Other demos' files are kept.
+    """
+    written = {Path(r.file).resolve() for r in rows}
+    candidates = [p for s in shapes for k in demos
+                  for p in sorted([*(out / s).glob(f"demo_{k}.mcap"), *(out / s).glob(f"demo_{k}_*.mcap")])]
+    stale = [p for p in candidates if p.resolve() not in written]
+    for path in stale:
+        path.unlink()
+    return stale
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `record-demos`; returns the process exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help or a usage error
+        return int(exc.code or 0)
+    try:
+        cfg = config_from_args(args)
+        shapes, demos = _selection(args)
+        start = time.perf_counter()
+        rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress)
+        wall = time.perf_counter() - start
+    except (SimulationError, TorqueSaturationError) as exc:
+        print(f"record-demos: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    except ArmImitationError as exc:
+        print(f"record-demos: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"record-demos: cannot write: {exc}", file=sys.stderr)
+        return 1
+    stale = remove_stale(args.out, shapes, demos, rows)
+    table = summarize(rows)
+    print(format_table(table, cfg.arm.torque_limits))
+    w = worst_clean(rows)
+    print(f"\n{len(rows)} files in {args.out} ({len(stale)} stale removed), wall {wall:.1f} s; worst "
+          f"tracking {w.shape} demo {w.demo_index}: {1e3 * w.rms_error:.3f} mm RMS")
+    if args.summary_json:
+        atomic_write_json(args.summary_json, {"wall_time_s": wall, "config": asdict(cfg), "shapes": table,
+                                        "episodes": [asdict(r) for r in rows], "argv": argv or sys.argv[1:]})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

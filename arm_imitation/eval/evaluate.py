@@ -1,0 +1,204 @@
+"""Evaluate trained runs: load policy + held-out demos + plant, run the scenarios, score, aggregate.
+
+The logic behind `rollout-policy` (rollout_cli.py only parses options and prints). A run's held-out
+demos are the ``data.holdout`` indices of its config.json; each ``demo_<k>.mcap`` must have the
+SHA-256 the run recorded for it (else CheckpointError), and the policy refuses a demo whose shape,
+variant, goal, limits or control period differ from its training plant.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from arm_imitation import __version__
+from arm_imitation.errors import CheckpointError, ConfigError
+from arm_imitation.eval.plant_check import plant_check
+from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
+from arm_imitation.sim.plant import ArmPlant, plant_from_demo
+from arm_imitation.eval.scenarios import SCENARIOS, DemoCase, ScenarioConfig, build_batch, demo_case
+from arm_imitation.eval.scoring import Criteria, ScoreInput, aggregate, score
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs)."""
+
+    scenarios: tuple[str, ...] = SCENARIOS
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    criteria: Criteria = field(default_factory=Criteria)
+    threads: int = 0
+    plant_check: bool = True
+
+    def __post_init__(self) -> None:
+        bad = [s for s in self.scenarios if s not in SCENARIOS]
+        if bad or not self.scenarios:
+            raise ConfigError(f"unknown scenarios {bad or []}; valid: {list(SCENARIOS)}")
+
+
+@dataclass
+class LoadedRun:
+    """A run ready to roll out: policy, plant, held-out demo cases and its labels."""
+
+    run_dir: Path
+    policy: object
+    plant: ArmPlant
+    cases: list[DemoCase]
+    tag: str
+    shape: str
+    variant: str
+    seed: int
+    demo_dir: Path
+
+
+def method_tag(config: dict) -> str:
+    """'bc', 'm2-coupling', 'm2-linear' or 'm2-linear-nooffset', plus '+task' for the task-space state."""
+    tag = "bc" if config["method"] == "bc" else f"m2-{config.get('alpha')}"
+    if config.get("method") == "m2" and config.get("alpha") == "linear" and config.get("linear_offset") is False:
+        tag += "-nooffset"
+    return tag + ("+task" if config.get("state_space") == "task" else "")
+
+
+def demo_folder(config: dict, demos: Path | None) -> Path:
+    """DIR/<Shape> from --demos (DIR/<Shape> or DIR), else the run's data.demo_dir, else demos/<Shape>."""
+    shape = config["plant"]["shape"]
+    base = Path(demos) if demos is not None else Path(config["data"].get("demo_dir") or Path("demos") / shape)
+    for cand in (base / shape, base):
+        if (cand / "demo_0.mcap").exists() or any(cand.glob("demo_*.mcap")):
+            return cand
+    raise ConfigError(f"no demo_*.mcap for shape {shape!r} in {str(base)!r} or {str(base / shape)!r}; "
+                      "pass --demos DIR (the folder train-policy read)")
+
+
+def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
+    """Load and cross-check a run (CheckpointError / ConfigError / McapReadError on any mismatch)."""
+    from arm_imitation.learn.dataset import file_hashes
+    from arm_imitation.data.writer import read_demo
+    from arm_imitation.learn.deploy import load_policy
+
+    policy = load_policy(run_dir)
+    cfg = policy.config
+    folder = demo_folder(cfg, demos)
+    recorded = {f["name"]: f["sha256"] for f in cfg["data"]["files"]}
+    actual = {f["name"]: f["sha256"] for f in file_hashes(folder)[0]}
+    cases, plant = [], None
+    for k in cfg["data"]["holdout"]:
+        name = f"demo_{k}.mcap"
+        if name not in actual or recorded.get(name) != actual[name]:
+            raise CheckpointError(f"{folder / name} is missing or differs from the file {run_dir} was trained "
+                                  "beside (SHA-256 mismatch); pass the --demos folder the run used")
+        rec = read_demo(folder / name)
+        policy.check_compatible(rec.metadata)
+        plant = plant or plant_from_demo(rec.mjcf_xml, rec.metadata)
+        if rec.mjcf_xml != plant.xml:
+            raise CheckpointError(f"held-out demos of {run_dir} carry different MJCF models")
+        cases.append(demo_case(k, rec.q, rec.qd, plant))
+    if plant is None:
+        raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
+    return LoadedRun(Path(run_dir), policy, plant, cases, method_tag(cfg), cfg["plant"]["shape"],
+                     cfg["plant"]["variant"], int(cfg["hyper"]["seed"]), folder)
+
+
+def _push_skip(push, n: int) -> np.ndarray | None:
+    """(n − 1,) True for the steps k whose V change a push acts on (periods start .. start + n_steps − 1)."""
+    if push is None or n < 2:
+        return None
+    k = np.arange(n - 1)
+    return (k >= push.start_step) & (k < push.start_step + push.n_steps)
+
+
+def score_rows(res: RolloutResult, case: DemoCase, lr: LoadedRun, crit: Criteria, pushes=None) -> list[dict]:
+    """One score dict per rollout of ``res`` against ``case`` (pushes (B,) Push or None, optional)."""
+    x_ref = lr.policy.state(case.q, case.qd)
+    m2 = getattr(lr.policy, "method", "") == "m2" and res.lyapunov is not None
+    out = []
+    for i in range(len(res.names)):
+        n = int(res.fail_step[i])
+        skip = _push_skip(pushes[i] if pushes is not None else None, n)
+        s = ScoreInput(x=lr.policy.state(res.q[i, :n], res.qd[i, :n]) if n else np.zeros((0, 4)), x_ref=x_ref,
+                       ee=res.ee[i, :n], ee_vel=res.ee_vel[i, :n], ee_ref=case.ee, ee_vel_ref=case.ee_vel,
+                       goal_xy=lr.plant.goal_xy, tau_cmd=res.tau_cmd[i, :n], torque_limits=lr.plant.torque_limits,
+                       dt=res.dt, sim_failed=bool(res.failed[i]), lyapunov=res.lyapunov[i, :n] if m2 else None,
+                       lyapunov_skip=skip)
+        out.append(score(s, crit))
+    return out
+
+
+def _records(res: RolloutResult, scores: list[dict], batch, lr: LoadedRun, label: str, case: DemoCase) -> list[dict]:
+    rows = []
+    for i, sc in enumerate(scores):
+        meta = batch.meta[i] if batch.meta is not None else {}
+        rows.append({"name": res.names[i], "scenario": res.scenario[i], "label": label, "run": str(lr.run_dir),
+                     "shape": lr.shape, "variant": lr.variant, "seed": lr.seed, "demo": case.index, **sc,
+                     "fail_reason": res.fail_reason[i] or None, "n_samples": int(res.fail_step[i]),
+                     "start_q": batch.q0[i].tolist(), "push": meta.get("push"), "mismatch": meta.get("mismatch"),
+                     "wall_time_s": res.wall_time_s / len(scores), "batch_wall_time_s": res.wall_time_s})
+    return rows
+
+
+def evaluate_run(lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observers=()) -> tuple[list[dict], dict]:
+    """All scenario rollouts of one run (one lock-step batch per held-out demo) and its plant check."""
+    records, stats = [], {"physics_steps": 0, "sim_wall_s": 0.0}
+    engine = EngineConfig(threads=cfg.threads)
+    for case in lr.cases:
+        batch = build_batch(lr.plant, case, cfg.scenarios, cfg.scenario, name)
+        scores: list[dict] = []
+
+        def scorer(r: RolloutResult, case=case, batch=batch, scores=scores) -> list[dict]:  # scored once
+            if not scores:
+                scores.extend(score_rows(r, case, lr, cfg.criteria, batch.pushes))
+            return scores
+
+        res = simulate(lr.plant, lr.policy, batch, engine, observers, scorer)
+        records += _records(res, scorer(res), batch, lr, label, case)
+        stats["physics_steps"] += res.physics_steps
+        stats["sim_wall_s"] += res.wall_time_s
+    check = plant_check(lr.plant, lr.policy) if cfg.plant_check else {}
+    return records, {**check, "label": label, "run": str(lr.run_dir), **stats}
+
+
+def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
+    """Group label per run (tag, plus shape/variant when runs differ) and a unique name per run."""
+    plants = {(r.shape, r.variant) for r in runs}
+    labels = [r.tag if len(plants) == 1 else f"{r.tag}@{r.shape}/{r.variant}" for r in runs]
+    names, seen = [], set()
+    for r, label in zip(runs, labels):
+        base = f"{label}_s{r.seed}"
+        name, i = base, 1
+        while name in seen:
+            i += 1
+            name = f"{base}_{i}"
+        seen.add(name)
+        names.append(name)
+    return labels, names
+
+
+def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=()) -> dict:
+    """The metrics.json dict for ``run_dirs`` (see rollout_cli's docstring for the layout)."""
+    t0 = time.perf_counter()
+    runs = [load_run(Path(r), demos) for r in run_dirs]
+    labels, names = _names(runs)
+    scenarios = {s: [] for s in cfg.scenarios}
+    checks, physics, sim_wall = {}, 0, 0.0
+    for lr, label, name in zip(runs, labels, names):
+        records, check = evaluate_run(lr, label, name, cfg, observers)
+        for rec in records:
+            scenarios[rec["scenario"]].append(rec)
+        checks[name] = check
+        physics, sim_wall = physics + check["physics_steps"], sim_wall + check["sim_wall_s"]
+    policies = list(dict.fromkeys(labels))
+    agg = {s: {p: aggregate([r for r in recs if r["label"] == p], seed=cfg.scenario.seed) for p in policies}
+           for s, recs in scenarios.items()}
+    dt = runs[0].plant.control_period
+    return {"version": __version__, "policies": policies, "scenarios": scenarios, "aggregate": agg,
+            "plant_check": checks,
+            "runs": [{"run": str(r.run_dir), "label": lab, "name": n, "shape": r.shape, "variant": r.variant,
+                      "seed": r.seed, "holdout": [c.index for c in r.cases], "demo_dir": str(r.demo_dir)}
+                     for r, lab, n in zip(runs, labels, names)],
+            "config": {"scenarios": list(cfg.scenarios), "scenario": cfg.scenario.describe(dt),
+                       "criteria": asdict(cfg.criteria), "threads": cfg.threads},
+            "timing": {"wall_time_s": time.perf_counter() - t0, "sim_wall_s": sim_wall, "physics_steps": physics,
+                       "physics_steps_per_s": physics / sim_wall if sim_wall else None}}

@@ -1,0 +1,278 @@
+"""Demonstrations -> training tensors: state choice, scale-only normalisation, split by demo index.
+
+A recorded episode gives, per control step t, the measured joint state (q_t, q̇_t), the torque that
+was executed over [t, t+1) and the expert's noise-free label. The learner's state is relative to the
+goal, so the goal is the origin:
+
+* ``joint``: ``x = [q − q_goal, q̇]`` (rad, rad/s);
+* ``task``:  ``x = [y − y_goal, ẏ]`` (m, m/s) with ``y = fk(q)`` and ``ẏ = J(q) q̇``.
+
+Normalisation divides each state and torque dimension by its max |value| over the *training* samples
+(never a mean shift: it would move the equilibrium). Held-out demos take every file derived from
+demo k (``demo_<k>.mcap`` and ``demo_<k>_<tag><j>.mcap``) with them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from arm_imitation.errors import ConfigError, McapReadError
+from arm_imitation.task.state import (STATE_SPACES, fit_task_map, state_from_joints,  # noqa: F401 (re-exported)
+                                         task_map_from_mjcf)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How demos become tensors.
+
+    holdout: demo indices kept out of training; ``None`` holds out the highest index present.
+    settle_q_tol / settle_qd_tol: a sample is 'settled at the goal' when every |q − q_goal| (rad)
+    and every |q̇| (rad/s) is below these; u_eq is the mean expert torque over those samples.
+    """
+
+    state: str = "joint"
+    holdout: tuple[int, ...] | None = None
+    settle_q_tol: float = 2e-3
+    settle_qd_tol: float = 2e-2
+    min_settled: int = 5
+
+    def __post_init__(self) -> None:
+        if self.state not in STATE_SPACES:
+            raise ConfigError(f"unknown state space {self.state!r}; valid: {list(STATE_SPACES)}")
+        if self.holdout is not None and any(int(k) < 0 for k in self.holdout):
+            raise ConfigError(f"holdout demo indices must be >= 0, got {list(self.holdout)}")
+        if self.settle_q_tol <= 0 or self.settle_qd_tol <= 0 or self.min_settled < 1:
+            raise ConfigError("settle tolerances must be > 0 and min_settled >= 1")
+
+
+@dataclass(frozen=True)
+class Plant:
+    """What the demos say about the plant (checked identical across files).
+
+    q_goal (2,) rad; goal_xy (2,) m; task_map (5, 2) m (see fit_task_map); torque_limits (2,) N·m; control_period s.
+    """
+
+    shape: str
+    variant: str
+    joint_names: tuple[str, ...]
+    q_goal: tuple[float, ...]
+    goal_xy: tuple[float, ...]
+    task_map: tuple[tuple[float, ...], ...]
+    torque_limits: tuple[float, ...]
+    control_period: float
+
+    def to_dict(self) -> dict:
+        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+        out["task_map"] = [list(r) for r in self.task_map]
+        return out
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """One-step transitions, physical units, concatenated over episodes.
+
+    x, x_next: (P, n) state at t and t+1; u: (P, m) executed torque N·m; u_expert: (P, m) expert
+    label N·m; demo: (P,) demo index k; clean: (P,) True for samples of the clean demo file.
+    """
+
+    x: np.ndarray
+    x_next: np.ndarray
+    u: np.ndarray
+    u_expert: np.ndarray
+    demo: np.ndarray
+    clean: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Scale-only normalisation: x_n = x / x_scale (n,), u_n = u / u_scale (m,)."""
+
+    x_scale: np.ndarray
+    u_scale: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"x_scale": self.x_scale.tolist(), "u_scale": self.u_scale.tolist()}
+
+    @staticmethod
+    def from_dict(d: dict) -> "Normalizer":
+        return Normalizer(np.asarray(d["x_scale"], dtype=np.float64), np.asarray(d["u_scale"], dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class DemoData:
+    """Everything training needs: train/held-out transitions, stats, plant facts, provenance."""
+
+    train: Transitions
+    heldout: Transitions
+    train_episodes: list[dict]
+    heldout_episodes: list[dict]
+    norm: Normalizer
+    u_eq: np.ndarray
+    plant: Plant
+    state: str
+    train_demos: tuple[int, ...]
+    holdout: tuple[int, ...]
+    files: list[dict] = field(default_factory=list)
+    fingerprint: str = ""
+
+
+def plant_from_metadata(meta: dict, task_map: np.ndarray) -> Plant:
+    """Plant facts from one file's metadata dict (McapReadError naming a missing key)."""
+    try:
+        return Plant(shape=str(meta["shape"]), variant=str(meta["variant"]),
+                     joint_names=tuple(str(j) for j in meta["joint_names"]),
+                     q_goal=tuple(float(v) for v in meta["q_goal"]),
+                     goal_xy=tuple(float(v) for v in meta["goal_xy"]),
+                     task_map=tuple(tuple(float(v) for v in row) for row in task_map),
+                     torque_limits=tuple(float(v) for v in meta["torque_limits"]),
+                     control_period=float(meta["control_period"]))
+    except KeyError as exc:
+        raise McapReadError(f"demo metadata lacks key {exc.args[0]!r}; has: {sorted(meta)}") from None
+
+
+def _check_same_plant(plants: list[Plant], names: list[str]) -> Plant:
+    ref = plants[0]
+    for p, name in zip(plants[1:], names[1:]):
+        for key, a in ref.__dict__.items():
+            b = p.__dict__[key]
+            same = np.allclose(a, b, rtol=0, atol=1e-12) if isinstance(a, tuple) and key != "joint_names" else a == b
+            if not same:
+                raise McapReadError(f"{name}: {key}={b!r} differs from {names[0]}'s {a!r}; one shape and arm per run")
+    return ref
+
+
+def _episode(rec, plant: Plant, space: str) -> dict:
+    x = state_from_joints(rec.q, rec.qd, space, plant.q_goal, plant.task_map)
+    meta = rec.metadata
+    clean = str(meta.get("episode", "clean")) == "clean"
+    if x.shape[0] < 2:
+        raise McapReadError(f"demo {meta.get('demo_index')} episode {meta.get('episode')!r} has < 2 samples")
+    k = int(meta["demo_index"])
+    return {"x": x, "u": np.asarray(rec.tau, dtype=np.float64),
+            "u_expert": np.asarray(rec.tau_expert, dtype=np.float64), "demo": k, "clean": clean}
+
+
+def transitions(episodes: list[dict], n: int = 4, m: int = 2) -> Transitions:
+    """Flat one-step transitions of a list of episodes (each {"x" (T, n), "u", "u_expert" (T, m), ...})."""
+    if not episodes:
+        empty = np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, m)), np.zeros((0, m))
+        return Transitions(*empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
+    cat = lambda key, sl: np.concatenate([e[key][sl] for e in episodes])  # noqa: E731
+    return Transitions(x=cat("x", slice(0, -1)), x_next=cat("x", slice(1, None)), u=cat("u", slice(0, -1)),
+                       u_expert=cat("u_expert", slice(0, -1)),
+                       demo=np.concatenate([np.full(len(e["x"]) - 1, e["demo"]) for e in episodes]),
+                       clean=np.concatenate([np.full(len(e["x"]) - 1, e["clean"]) for e in episodes]))
+
+
+def padded(episodes: list[dict], norm: "Normalizer", layout: str = "concat") -> dict[str, np.ndarray]:
+    """Normalised trajectories for the models' (B, T, ·) + mask interface.
+
+    layout "concat" (default, no padding waste): B = 1, all episodes end to end with one masked-out
+    separator sample between consecutive episodes, so no transition crosses an episode boundary and a
+    per-trajectory mean is the mean over all samples. layout "pad": B = #episodes, zero-padded to the
+    longest. Returns X (B, T, n), U and U_label (B, T, m), mask (B, T) bool.
+    """
+    if layout not in ("concat", "pad"):
+        raise ConfigError(f"unknown layout {layout!r}; valid: ['concat', 'pad']")
+    lens = [len(e["x"]) for e in episodes]
+    if layout == "concat":
+        rows, T = [(0, s) for s in np.cumsum([0] + [k + 1 for k in lens[:-1]])], sum(lens) + len(lens) - 1
+    else:
+        rows, T = [(i, 0) for i in range(len(lens))], max(lens)
+    B, n, m = max(r for r, _ in rows) + 1, episodes[0]["x"].shape[1], episodes[0]["u"].shape[1]
+    out = {"X": np.zeros((B, T, n)), "U": np.zeros((B, T, m)), "U_label": np.zeros((B, T, m)),
+           "mask": np.zeros((B, T), dtype=bool)}
+    for (b, s), e, k in zip(rows, episodes, lens):
+        out["X"][b, s:s + k] = e["x"] / norm.x_scale
+        out["U"][b, s:s + k] = e["u"] / norm.u_scale
+        out["U_label"][b, s:s + k] = e["u_expert"] / norm.u_scale
+        out["mask"][b, s:s + k] = True
+    return out
+
+
+def estimate_u_eq(records, plant: Plant, cfg: DatasetConfig) -> np.ndarray:
+    """Holding torque (m,) N·m: mean expert label over training samples settled at the goal."""
+    picked = []
+    for rec in records:
+        dq = np.abs(np.asarray(rec.q) - np.asarray(plant.q_goal))
+        ok = (dq.max(axis=1) < cfg.settle_q_tol) & (np.abs(np.asarray(rec.qd)).max(axis=1) < cfg.settle_qd_tol)
+        picked.append(np.asarray(rec.tau_expert, dtype=np.float64)[ok])
+    settled = np.concatenate(picked) if picked else np.zeros((0, 2))
+    if settled.shape[0] < cfg.min_settled:
+        raise ConfigError(f"only {settled.shape[0]} training samples settled at the goal (|q-q_goal| < "
+                          f"{cfg.settle_q_tol} rad, |qd| < {cfg.settle_qd_tol} rad/s); need {cfg.min_settled} "
+                          "to estimate the holding torque u_eq: record demos with settling time")
+    return settled.mean(axis=0)
+
+
+def _scales(t: Transitions) -> Normalizer:
+    xs = np.max(np.abs(np.concatenate([t.x, t.x_next])), axis=0)
+    us = np.max(np.abs(np.concatenate([t.u, t.u_expert])), axis=0)
+    if np.any(xs <= 0) or np.any(us <= 0):
+        raise ConfigError(f"a state or torque dimension is identically zero in the training data "
+                          f"(x max |.| = {xs.tolist()}, u max |.| = {us.tolist()})")
+    return Normalizer(xs, us)
+
+
+def file_hashes(demo_dir: Path) -> tuple[list[dict], str]:
+    """SHA-256 of every demo file (sorted by name) and one fingerprint over all of them."""
+    files = sorted(Path(demo_dir).glob("*.mcap"))
+    rows = [{"name": f.name, "sha256": hashlib.sha256(f.read_bytes()).hexdigest()} for f in files]
+    total = hashlib.sha256("".join(f"{r['name']}:{r['sha256']}\n" for r in rows).encode()).hexdigest()
+    return rows, total
+
+
+def resolve_holdout(demos: list[int], holdout: tuple[int, ...] | None) -> tuple[int, ...]:
+    """Validated held-out indices: default = the highest demo index; at least one demo must train."""
+    present = sorted(set(demos))
+    chosen = (present[-1],) if holdout is None else tuple(sorted(set(int(k) for k in holdout)))
+    missing = [k for k in chosen if k not in present]
+    if missing:
+        raise ConfigError(f"--holdout {missing} not among the recorded demos; valid: {present}")
+    if len(chosen) >= len(present):
+        raise ConfigError(f"holding out {list(chosen)} leaves no training demo; recorded demos: {present}")
+    return chosen
+
+
+def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, fingerprint: str = "") -> DemoData:
+    """DemoData from a list of DemoRecord (one shape, one arm)."""
+    if not records:
+        raise McapReadError("no demonstrations given")
+    xmls = {r.mjcf_xml for r in records}
+    if len(xmls) != 1:
+        raise McapReadError(f"the demos carry {len(xmls)} different MJCF models; one arm per run")
+    task_map = task_map_from_mjcf(xmls.pop())
+    plants = [plant_from_metadata(r.metadata, task_map) for r in records]
+    names = [f"demo {r.metadata.get('demo_index')} {r.metadata.get('episode', 'clean')}" for r in records]
+    plant = _check_same_plant(plants, names)
+    holdout = resolve_holdout([int(r.metadata["demo_index"]) for r in records], cfg.holdout)
+    train_recs = [r for r in records if int(r.metadata["demo_index"]) not in holdout]
+    held_recs = [r for r in records if int(r.metadata["demo_index"]) in holdout]
+    train_eps = [_episode(r, plant, cfg.state) for r in train_recs]
+    held_eps = [_episode(r, plant, cfg.state) for r in held_recs]
+    train = transitions(train_eps)
+    train_demos = tuple(sorted({int(r.metadata["demo_index"]) for r in train_recs}))
+    return DemoData(train=train, heldout=transitions(held_eps), train_episodes=train_eps, heldout_episodes=held_eps,
+                    norm=_scales(train), u_eq=estimate_u_eq(train_recs, plant, cfg),
+                    plant=plant, state=cfg.state, train_demos=train_demos, holdout=holdout,
+                    files=files or [], fingerprint=fingerprint)
+
+
+def load_dataset(demo_dir: str | Path, cfg: DatasetConfig) -> DemoData:
+    """Read DIR/*.mcap through the project's reader and build the dataset."""
+    from arm_imitation.data.writer import read_demo_dir
+
+    demo_dir = Path(demo_dir)
+    if not demo_dir.is_dir():
+        raise ConfigError(f"demo directory {str(demo_dir)!r} does not exist")
+    files, fingerprint = file_hashes(demo_dir)
+    if not files:
+        raise ConfigError(f"no demo_*.mcap files in {str(demo_dir)!r}")
+    return build_dataset(read_demo_dir(demo_dir), cfg, files, fingerprint)

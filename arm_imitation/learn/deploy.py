@@ -1,0 +1,150 @@
+"""Deployment interface for rollouts: ``load_policy(run_dir) -> Policy``; ``Policy.act(q, qd) -> tau``.
+
+Pure numpy at call time: the gain K, the Lyapunov matrix P and every network's weights are extracted
+once at load (from the verified checkpoint, through the same torch model that was trained) and
+cached as float64 arrays, so a call costs a few small matmuls for a whole batch. At load, the numpy
+path is checked against the torch model on random states and refused if they disagree.
+
+Units: q (B, 2) rad, qd (B, 2) rad/s, tau (B, 2) N·m (unclipped; the plant's actuators clip).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from arm_imitation.learn.dataset import state_from_joints
+from arm_imitation.errors import CheckpointError, DataShapeError
+
+ACT = {"tanh": np.tanh, "relu": lambda a: np.maximum(a, 0.0)}
+
+
+@dataclass(frozen=True)
+class NumpyMLP:
+    """One network of a BatchedMLP: weights [(d_in, d_out)], biases [(d_out,)], activation name."""
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    activation: str
+
+    @staticmethod
+    def from_batched(net, index: int = 0) -> "NumpyMLP":
+        ws = tuple(np.ascontiguousarray(w.detach()[index].numpy()) for w in net.weights)
+        bs = tuple(np.ascontiguousarray(b.detach()[index, 0].numpy()) for b in net.biases)
+        return NumpyMLP(ws, bs, net.activation)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        act = ACT[self.activation]
+        h = x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = h @ w + b
+            if i < last:
+                h = act(h)
+        return h
+
+
+class Policy:
+    """A trained policy in physical units.
+
+    Attributes: config (dict, the checkpoint's config.json), certificate (dict or None; M2 only),
+    method ("m2" | "bc"), state_space ("joint" | "task"), x_scale (4,), u_scale (2,), u_eq (2,) N·m,
+    K (2, N) and P (N, N) for M2 (normalised lifted coordinates; None for BC).
+    """
+
+    def __init__(self, config: dict, fast, certificate: dict | None = None):
+        self.config = config
+        self.certificate = certificate
+        self.method = config["method"]
+        self.state_space = config["state_space"]
+        norm = config["normalization"]
+        self.x_scale = np.asarray(norm["x_scale"], dtype=np.float64)
+        self.u_scale = np.asarray(norm["u_scale"], dtype=np.float64)
+        self.u_eq = np.asarray(config["u_eq"], dtype=np.float64)
+        plant = config["plant"]
+        self._q_goal = np.asarray(plant["q_goal"], dtype=np.float64)
+        self._task_map = np.asarray(plant["task_map"], dtype=np.float64)
+        self._fast = fast
+        self.K = getattr(fast, "K", None)
+        self.P = getattr(fast, "P", None)
+
+    @staticmethod
+    def _check(q, qd) -> tuple[np.ndarray, np.ndarray]:
+        q = np.asarray(q, dtype=np.float64)
+        qd = np.asarray(qd, dtype=np.float64)
+        if q.ndim == 1:
+            q, qd = q[None], qd[None]
+        if q.shape != qd.shape or q.ndim != 2 or q.shape[1] != 2:
+            raise DataShapeError(f"q and qd must both be (B, 2) (rad, rad/s), got {q.shape} and {qd.shape}")
+        return q, qd
+
+    def state(self, q, qd) -> np.ndarray:
+        """Training state (B, 4) in physical units: [q − q_goal, q̇] or [y − y_goal, ẏ]."""
+        q, qd = self._check(q, qd)
+        return state_from_joints(q, qd, self.state_space, self._q_goal, self._task_map)
+
+    def torque_from_state(self, x) -> np.ndarray:
+        """tau (B, 2) N·m from the physical training state x (B, 4)."""
+        x = np.asarray(x, dtype=np.float64)
+        u_n, _ = self._fast(x / self.x_scale)
+        return u_n * self.u_scale
+
+    def act(self, q, qd) -> np.ndarray:
+        """Policy torque tau (B, 2) N·m for joint angles q (B, 2) rad and velocities qd (B, 2) rad/s."""
+        return self.torque_from_state(self.state(q, qd))
+
+    def lifted(self, q, qd) -> np.ndarray | None:
+        """z = φ(x_n) (B, N) for M2; None for BC."""
+        if self.method != "m2":
+            return None
+        return self._fast.encode(self.state(q, qd) / self.x_scale)
+
+    def lyapunov(self, q, qd) -> np.ndarray:
+        """zᵀ P z (B,) for M2 (P from the certificate, P − A_CLᵀ P A_CL ≻ 0); NaN for BC."""
+        q, qd = self._check(q, qd)
+        if self.P is None:
+            return np.full(q.shape[0], np.nan)
+        z = self.lifted(q, qd)
+        return np.einsum("bi,ij,bj->b", z, self.P, z)
+
+    def check_compatible(self, metadata: dict, atol: float = 1e-9) -> None:
+        """Refuse (CheckpointError) a demo/plant whose shape, variant, joints, goal or period differ."""
+        plant = self.config["plant"]
+        bad = []
+        for key in ("shape", "variant", "joint_names"):
+            if key in metadata and metadata[key] != plant[key] and list(metadata[key]) != list(plant[key]):
+                bad.append(f"{key}: policy {plant[key]!r}, demo {metadata[key]!r}")
+        for key in ("q_goal", "goal_xy", "torque_limits", "control_period"):
+            if key in metadata and not np.allclose(metadata[key], plant[key], rtol=0, atol=atol):
+                bad.append(f"{key}: policy {plant[key]!r}, demo {metadata[key]!r}")
+        if bad:
+            raise CheckpointError("policy was trained on another plant/shape: " + "; ".join(bad))
+
+
+def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool = True) -> Policy:
+    """Load a run directory written by train-policy.
+
+    expected: optional nested dict of config values that must match (e.g. {"method": "m2",
+    "plant": {"variant": "vertical"}}); any difference raises CheckpointError listing it. The
+    weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
+    with the torch model on random states (refuse if they differ by > 1e-9 relative).
+    """
+    from arm_imitation.learn.policies import m2 as methods
+    from arm_imitation.learn.checkpoint import load_policy_files, read_json
+
+    run_dir = Path(run_dir)
+    config, tensors = load_policy_files(run_dir, expected)
+    model = methods.rebuild(config, tensors)
+    fast = methods.fast_policy(config, model)
+    if verify:
+        methods.verify_fast(config, model, fast)
+    cert = None
+    if config["method"] == "m2" and (run_dir / "certificate.json").exists():
+        cert = read_json(run_dir / "certificate.json", "certificate")
+        K_cert = np.asarray(cert.get("K", []), dtype=np.float64)
+        if K_cert.shape != fast.K.shape or not np.allclose(K_cert, fast.K, rtol=1e-12, atol=1e-14):
+            raise CheckpointError(f"{run_dir / 'certificate.json'} does not belong to this checkpoint (its K "
+                                  "differs from the weights' K); retrain or remove it")
+    return Policy(config, fast, cert)

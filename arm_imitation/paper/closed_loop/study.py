@@ -1,0 +1,191 @@
+"""Closed-loop study: record → train → roll out over shapes × variants × methods × seeds × folds.
+
+The logic behind ``tools/closed_loop_study.py`` (which adds the CLI, the markdown report and the
+plots). A *fold* is a held-out demo index k (0..6): the policy trains on the other demos of the
+shape and is rolled out from demo k. A *method spec* is ``name[:key=val,...]`` with name one of
+:data:`METHODS` and each key a ``train-policy`` option (``m2_linear:c1=10`` → ``--c1 10``).
+
+Layout under ``work``: ``demos/<variant>/<Shape>/demo_*.mcap`` (recorded once, marked by
+``.recorded.json``) and ``runs/<variant>/<Shape>/<spec>/s<seed>_f<fold>/`` (train-policy run +
+``eval/metrics.json`` + ``study_record.json``, reused when its key matches).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from arm_imitation.atomic import atomic_write_json
+from arm_imitation.errors import ConfigError
+from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
+
+METHODS = {"m2_coupling": ["--method", "m2", "--alpha", "coupling"],
+           "m2_linear": ["--method", "m2", "--alpha", "linear"], "bc": ["--method", "bc"]}
+RESERVED = {"demos", "shape", "method", "alpha", "holdout", "seed", "out", "resume", "overwrite", "no_progress"}
+MARKER = ".recorded.json"
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A parsed spec: ``label`` (the spec text), ``name`` (key of METHODS), ``flags`` extra argv."""
+
+    label: str
+    name: str
+    flags: tuple[str, ...] = ()
+
+    @property
+    def slug(self) -> str:
+        """File-system-safe form of the label, e.g. 'm2_linear-c1=10'."""
+        return self.label.replace(":", "-").replace(",", "-")
+
+
+def parse_method(spec: str) -> MethodSpec:
+    """``name[:key=val,...]`` → MethodSpec; keys are train-policy options (ConfigError lists them)."""
+    from arm_imitation.cli.train_policy import build_parser
+
+    name, _, rest = spec.partition(":")
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r} in spec {spec!r}; valid: {list(METHODS)}")
+    opts = {a.dest: a for a in build_parser()._actions if a.option_strings and a.dest not in RESERVED | {"help"}}
+    flags: list[str] = []
+    for item in filter(None, (s.strip() for s in rest.split(","))):
+        key, eq, val = item.partition("=")
+        dest = key.strip().replace("-", "_")
+        if not eq or dest not in opts:
+            raise ConfigError(f"bad option {item!r} in spec {spec!r}; use key=val with key one of {sorted(opts)}")
+        flags += [f"--{dest.replace('_', '-')}", val.strip()]
+    return MethodSpec(spec, name, tuple(flags))
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What to run. max_iters None: train-policy's default; threads: torch and MuJoCo threads."""
+
+    shapes: tuple[str, ...]
+    variants: tuple[str, ...]
+    methods: tuple[MethodSpec, ...]
+    seeds: tuple[int, ...] = (0,)
+    folds: tuple[int, ...] = (6,)
+    scenarios: tuple[str, ...] = SCENARIOS
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    max_iters: int | None = None
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        bad = [s for s in self.scenarios if s not in SCENARIOS]
+        if bad or not self.scenarios:
+            raise ConfigError(f"unknown scenarios {bad}; valid: {list(SCENARIOS)}")
+        if [v for v in self.variants if v not in ("vertical", "table")]:
+            raise ConfigError(f"variants must be among ['vertical', 'table'], got {list(self.variants)}")
+        if [k for k in self.folds if not 0 <= k <= 6]:
+            raise ConfigError(f"folds are held-out demo indices 0..6, got {list(self.folds)}")
+        if not (self.shapes and self.methods and self.seeds and self.folds):
+            raise ConfigError("need at least one shape, variant, method, seed and fold")
+
+
+@dataclass(frozen=True)
+class Job:
+    shape: str
+    variant: str
+    method: MethodSpec
+    seed: int
+    fold: int
+
+    def run_dir(self, work: Path) -> Path:
+        return work / "runs" / self.variant / self.shape / self.method.slug / f"s{self.seed}_f{self.fold}"
+
+
+def jobs(cfg: StudyConfig) -> list[Job]:
+    """Every (shape, variant, method, seed, fold), variant-major so demos are recorded in order."""
+    return [Job(s, v, m, seed, k) for v in cfg.variants for s in cfg.shapes for m in cfg.methods
+            for seed in cfg.seeds for k in cfg.folds]
+
+
+def ensure_demos(root: Path, variant: str, shape: str) -> Path:
+    """``root/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults),
+    recorded unless an earlier complete recording left its marker file there."""
+    from arm_imitation.sim.arm import ArmConfig
+    from arm_imitation.cli.record_demos import record
+    from arm_imitation.data.recorder import RecordConfig
+
+    folder = root / variant / shape
+    if not (folder / MARKER).exists():
+        t0 = time.perf_counter()
+        rows = record(RecordConfig(arm=ArmConfig(variant=variant)), [shape], list(range(7)),
+                      root / variant, workers=1, progress=False)
+        atomic_write_json(folder / MARKER, {"shape": shape, "variant": variant, "n_files": len(rows),
+                                            "wall_s": time.perf_counter() - t0})
+    return folder
+
+
+def train_argv(job: Job, folder: Path, cfg: StudyConfig) -> list[str]:
+    """The train-policy argv of ``job`` (spec flags last, so they override the study's iters)."""
+    argv = ["--demos", str(folder), *METHODS[job.method.name], "--holdout", str(job.fold), "--seed", str(job.seed),
+            "--threads", str(cfg.threads), "--out", str(job.run_dir(folder.parents[2])), "--overwrite",
+            "--no-progress"]
+    if cfg.max_iters is not None:
+        argv += ["--max-iters", str(cfg.max_iters)]
+    return argv + list(job.method.flags)
+
+
+def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
+    from arm_imitation.cli.train_policy import build_parser, settings_from_args, train
+
+    args = build_parser().parse_args(train_argv(job, folder, cfg))
+    code, m = train(settings_from_args(args), overwrite=True)
+    if code != 0:
+        raise ConfigError(f"train-policy exited {code} for {job}")
+    return {"status": m["status"], "iterations": m["iterations"], "train_s": m["wall_time_s"],
+            "heldout_torque_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"]}
+
+
+def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
+    from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
+
+    metrics = evaluate_runs([run], folder, EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario,
+                                                      threads=cfg.threads))
+    atomic_write_json(run / "eval" / "metrics.json", metrics)
+    return metrics
+
+
+def summarize_metrics(metrics: dict) -> dict:
+    """Per-scenario medians/counts and the plant check of a single-run metrics.json dict."""
+    label = metrics["policies"][0]
+    out = {}
+    for scen, per in metrics["aggregate"].items():
+        a = per[label]
+        out[scen] = {"n": a["n"], "converged": a["converged"], "diverged": a["diverged"],
+                     "nse_task_median": a["nse_task_median"], "nse_state_median": a["nse_state_median"],
+                     "lyapunov_monotone": a.get("lyapunov_monotone"), "lyapunov_checked": a.get("lyapunov_checked")}
+    check = next(iter(metrics["plant_check"].values()))
+    return {"scenarios": out, "plant_check": {"rho_plant": check.get("rho_plant"), "rho_model": check.get("rho_model"),
+                                              "passed": bool(check.get("passed"))},
+            "rollout_s": metrics["timing"]["wall_time_s"]}
+
+
+def job_key(job: Job, cfg: StudyConfig) -> dict:
+    """What must match for a cached job record to be reused."""
+    return {"train": train_argv(job, Path("D/v/s"), cfg), "scenarios": list(cfg.scenarios),
+            "scenario": json.loads(json.dumps(cfg.scenario.__dict__))}
+
+
+def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
+    """Record (cached), train and evaluate one job; returns its results.json record (cached on disk)."""
+    run = job.run_dir(work)
+    key = job_key(job, cfg)
+    cache = run / "study_record.json"
+    if cache.exists():
+        rec = json.loads(cache.read_text())
+        if rec.get("key") == key:
+            return rec
+    folder = ensure_demos(work / "demos", job.variant, job.shape)
+    t0 = time.perf_counter()
+    train_info = _train(job, folder, cfg)
+    summary = summarize_metrics(_evaluate(run, folder, cfg))
+    rec = {"shape": job.shape, "variant": job.variant, "method": job.method.label, "seed": job.seed,
+           "fold": job.fold, **train_info, **summary, "job_s": time.perf_counter() - t0, "run_dir": str(run),
+           "key": key}
+    atomic_write_json(cache, rec)
+    return rec

@@ -1,0 +1,103 @@
+"""LKIS and SOC baselines on the M1 LASA protocol (paper Fig. 4): runners for m1_lasa_bench.METHODS.
+
+Registered into ``m1_lasa_bench.METHODS`` by tools/lasa_m1_benchmark.py (importing this module from
+m1_lasa_bench would be circular).
+Same protocol, folds, seeds (fit_seed), packing, scoring and record fields as "skel".
+LKIS: same φ / φ_L sizes as SKEL (N = 20, (50, 50) ReLU, alpha_rec = 1e3), same identity decoder
+init, same Adam + cosine schedule; K frozen from the fold's full training set after training.
+SOC: fixed lifting ("poly" degree 2 by default: z = [x; degree-2 monomials], N = 14; or "state": z = x);
+--epochs is its iteration cap (pass --epochs 2000; the tool's default 400 is SKEL's). Run with --threads 1:
+its many small batched SVDs ran ~6x slower with 2 threads on the shared cores.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
+from arm_imitation.koopman.soc import SOC, SOCConfig
+from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
+from arm_imitation.paper.m1.runner import BenchmarkRun, Method, plan_batches
+
+
+@dataclass
+class LkisBenchConfig(FitExecution):
+    """LKIS on LASA (execution fields: ``FitExecution``; workers > 1 is accepted but batches run in
+    this process)."""
+
+    epochs: int = 400
+    lr: float = 3e-3
+    lr_final_ratio: float = 1e-3
+    decoder_init: str = "identity"
+    identity_offset: float = 3.0
+    ridge: float = 1e-6
+    n_z: int = 20
+    hidden: tuple[int, ...] = (50, 50)
+    alpha_rec: float = 1e3
+
+    def __post_init__(self) -> None:
+        self.check_execution()
+        if self.decoder_init not in ("identity", "default"):
+            raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: ['identity', 'default']")
+        self.hidden = tuple(int(h) for h in self.hidden)
+
+
+@dataclass
+class SocBenchConfig(FitExecution):
+    """SOC on LASA: epochs = the fast-gradient iteration cap; lifting "poly" (degree) | "state".
+    Execution fields: ``FitExecution``."""
+
+    epochs: int = 2000
+    lifting: str = "poly"
+    degree: int = 2
+
+    def __post_init__(self) -> None:
+        self.check_execution()
+        SOCConfig(n_models=1, n_x=N_X, lifting=self.lifting, degree=self.degree, iters=self.epochs)  # validates
+
+
+def _fill(run: BenchmarkRun, method: str, cfg, folds, idx, b, model, seconds, final_loss) -> None:
+    sub = [folds[i] for i in idx]
+    for i, r in zip(idx, score(model, sub)):
+        run.records[i] = {**r, "method": method, "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
+                          "epochs": cfg.epochs, "batch": b, "batch_size": len(idx),
+                          "train_seconds": seconds / len(idx), "final_loss": float(final_loss)}
+    run.models.append((model, idx))
+
+
+def run_lkis(folds: Sequence[FoldData], cfg: LkisBenchConfig) -> BenchmarkRun:
+    """Train, freeze and score one batched LKIS per batch of folds."""
+    start, run = time.perf_counter(), BenchmarkRun(records=[{} for _ in folds])
+    for b, idx in enumerate(plan_batches(folds, cfg.batch_size)):
+        sub = [folds[i] for i in idx]
+        X, mask = pack(sub)
+        seeds = tuple(fit_seed(cfg.seed, f.shape, f.fold) for f in sub)
+        model = LKIS(LKISConfig(n_models=len(sub), n_x=N_X, n_z=cfg.n_z, hidden=cfg.hidden,
+                                alpha_rec=cfg.alpha_rec, ridge=cfg.ridge, seed=seeds))
+        if cfg.decoder_init == "identity":
+            identity_decoder_init(model, cfg.identity_offset)
+        t0 = time.perf_counter()
+        hist = train_lkis(model, X, mask, LKISTrainConfig(cfg.epochs, cfg.lr, cfg.lr_final_ratio))
+        _fill(run, "lkis", cfg, folds, idx, b, model, time.perf_counter() - t0, hist[-1])
+    run.wall_seconds = time.perf_counter() - start
+    return run
+
+
+def run_soc(folds: Sequence[FoldData], cfg: SocBenchConfig) -> BenchmarkRun:
+    """Fit and score one batched SOC per batch of folds."""
+    start, run = time.perf_counter(), BenchmarkRun(records=[{} for _ in folds])
+    for b, idx in enumerate(plan_batches(folds, cfg.batch_size)):
+        sub = [folds[i] for i in idx]
+        X, mask = pack(sub)
+        model = SOC(SOCConfig(n_models=len(sub), n_x=N_X, lifting=cfg.lifting, degree=cfg.degree, iters=cfg.epochs))
+        t0 = time.perf_counter()
+        hist = model.fit(X, mask)
+        _fill(run, "soc", cfg, folds, idx, b, model, time.perf_counter() - t0, hist[-1])
+    run.wall_seconds = time.perf_counter() - start
+    return run
+
+
+BASELINES = {"lkis": Method(LkisBenchConfig, run_lkis), "soc": Method(SocBenchConfig, run_soc)}

@@ -1,0 +1,119 @@
+"""Running the M1 LASA benchmark: batching folds, worker processes, method registry, aggregates.
+
+A method is a config dataclass (accepting at least epochs, seed, batch_size, workers, threads,
+progress) plus a runner ``run(folds, config) -> BenchmarkRun``. Only "skel" exists; the LKIS and
+SOC baselines (issue 6) register in :data:`METHODS`.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.m1 import M1
+from arm_imitation.paper.m1.skel import FoldData, SkelConfig, build_model, fit_seed, score, train_skel
+
+
+def plan_batches(folds: Sequence[FoldData], batch_size: int) -> list[list[int]]:
+    """Fold indices in ceil(n / batch_size) batches of near-equal size, grouped by the length of
+    each fold's longest training demo (so little padding), longest first."""
+    order = sorted(range(len(folds)), key=lambda i: -max(len(x) for x in folds[i].train))
+    n = math.ceil(len(order) / batch_size)
+    return [[int(i) for i in chunk] for chunk in np.array_split(np.array(order), n)]
+
+
+@dataclass
+class BenchmarkRun:
+    """records: one dict per fit (input order); models: (batched model, fold indices) per batch;
+    wall_seconds: wall time of the whole run (training + scoring, all batches)."""
+
+    records: list[dict]
+    models: list[tuple[M1, list[int]]] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+
+def _skel_batch(folds: list[FoldData], cfg: SkelConfig, desc: str) -> tuple[list[dict], dict, float]:
+    """Train + score one batch (also the worker-process entry point): (records, state_dict, seconds)."""
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    t0 = time.perf_counter()
+    model, history = train_skel(folds, cfg, desc=desc)
+    seconds = time.perf_counter() - t0
+    recs = [{**r, "final_loss": float(history[-1])} for r in score(model, folds)]
+    return recs, {k: v.detach().clone() for k, v in model.state_dict().items()}, seconds
+
+
+def run_skel(folds: Sequence[FoldData], cfg: SkelConfig) -> BenchmarkRun:
+    """Train and score every fold in batches (``cfg.workers`` processes at once).
+
+    train_seconds of a fit = the training wall time of its batch / number of fits in that batch;
+    with several workers, batches overlap in time, so see ``BenchmarkRun.wall_seconds`` for the total.
+    """
+    start = time.perf_counter()
+    batches = plan_batches(folds, cfg.batch_size)
+    jobs = [([folds[i] for i in idx], f"skel {b + 1}/{len(batches)} (E={len(idx)})") for b, idx in enumerate(batches)]
+    if cfg.workers == 1:
+        results = [_skel_batch(sub, cfg, desc) for sub, desc in jobs]
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=ctx) as pool:
+            futures = [pool.submit(_skel_batch, sub, cfg, desc) for sub, desc in jobs]
+            results = [f.result() for f in futures]
+    records: list[dict] = [{}] * len(folds)
+    run = BenchmarkRun(records=records)
+    for b, (idx, (recs, state, seconds)) in enumerate(zip(batches, results)):
+        sub = [folds[i] for i in idx]
+        model = build_model(sub, cfg)
+        model.load_state_dict(state)
+        run.models.append((model, idx))
+        for i, r in zip(idx, recs):
+            records[i] = {**r, "method": "skel", "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
+                          "epochs": cfg.epochs, "batch": b, "batch_size": len(idx),
+                          "train_seconds": seconds / len(idx)}
+    run.wall_seconds = time.perf_counter() - start
+    return run
+
+
+@dataclass(frozen=True)
+class Method:
+    """A benchmark method: its config dataclass and runner."""
+
+    config: type
+    run: Callable[[Sequence[FoldData], object], BenchmarkRun]
+
+
+METHODS: dict[str, Method] = {"skel": Method(SkelConfig, run_skel)}
+"""Method name -> Method. LKIS and SOC baselines register here later."""
+
+
+def get_method(name: str) -> Method:
+    """Method ``name``; ConfigError listing the valid names otherwise."""
+    if name not in METHODS:
+        raise ConfigError(f"unknown method {name!r}; valid: {sorted(METHODS)}")
+    return METHODS[name]
+
+
+def summarize(records: Sequence[dict]) -> dict:
+    """Aggregate: overall median/mean/max NSE, count NSE > 1, median/mean position RMSE (mm),
+    median train NSE, max spectral radius, and per shape: n, median, IQR (q25, q75), max test NSE."""
+    nses = np.array([r["nse"] for r in records])
+    rmse = np.array([r["pos_rmse_mm"] for r in records])
+    per_shape = {}
+    for s in dict.fromkeys(r["shape"] for r in records):
+        v = np.array([r["nse"] for r in records if r["shape"] == s])
+        per_shape[s] = {"n": int(v.size), "median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)),
+                        "q75": float(np.quantile(v, 0.75)), "max": float(v.max())}
+    return {"count": int(nses.size), "nse_median": float(np.median(nses)), "nse_mean": float(nses.mean()),
+            "nse_max": float(nses.max()), "n_nse_above_1": int((nses > 1).sum()),
+            "pos_rmse_mm_median": float(np.median(rmse)), "pos_rmse_mm_mean": float(rmse.mean()),
+            "train_nse_median": float(np.median([r["train_nse"] for r in records])),
+            "spectral_radius_max": float(max(r["spectral_radius"] for r in records)),
+            "per_shape": per_shape}
