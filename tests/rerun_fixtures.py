@@ -33,9 +33,14 @@ class SimBatch:
     geom_world: list[dict]  # per step: {"geom_xpos": (B, ngeom, 3), "geom_xmat": (B, ngeom, 9)}
 
 
-def simulate_batch(n_steps: int = 100, starts: np.ndarray | None = None, label: str = "pd",
-                   names: tuple[str, ...] | None = None, control_period: float = 0.01,
-                   nan_lyapunov: tuple[int, ...] = (2,)) -> SimBatch:
+def simulate_batch(
+    n_steps: int = 100,
+    starts: np.ndarray | None = None,
+    label: str = "pd",
+    names: tuple[str, ...] | None = None,
+    control_period: float = 0.01,
+    nan_lyapunov: tuple[int, ...] = (2,),
+) -> SimBatch:
     """Step B arms in MuJoCo under PD + gravity compensation; ``nan_lyapunov`` rollouts report NaN."""
     arm = Arm.from_config(ArmConfig())
     starts = np.array([[0.0, 0.6], [0.8, 1.8], [-0.3, 0.9]]) if starts is None else starts
@@ -44,15 +49,18 @@ def simulate_batch(n_steps: int = 100, starts: np.ndarray | None = None, label: 
     substeps = int(round(control_period / arm.model.opt.timestep))
     limits = arm.torque_limits
     kin = arm.config.kinematics()
-    info = RolloutBatchInfo(names=names, model_xml=arm.xml, control_period=control_period,
-                            goal_xy=np.asarray(kin.fk(GOAL_Q), dtype=float).reshape(2),
-                            demo_ee=np.array([arm.ee_position(datas[0]) * (1 - s) + s * kin.fk(GOAL_Q)
-                                              for s in np.linspace(0, 1, 30)]),
-                            torque_limits=limits, policy_label=label)
+    info = RolloutBatchInfo(
+        names=names,
+        model_xml=arm.xml,
+        control_period=control_period,
+        goal_xy=np.asarray(kin.fk(GOAL_Q), dtype=float).reshape(2),
+        demo_ee=np.array([arm.ee_position(datas[0]) * (1 - s) + s * kin.fk(GOAL_Q) for s in np.linspace(0, 1, 30)]),
+        torque_limits=limits,
+        policy_label=label,
+    )
     steps, world = [], []
     for k in range(n_steps):
-        tau = np.array([np.clip(KP * (GOAL_Q - d.qpos) - KD * d.qvel + d.qfrc_bias, -limits, limits)
-                        for d in datas])
+        tau = np.array([np.clip(KP * (GOAL_Q - d.qpos) - KD * d.qvel + d.qfrc_bias, -limits, limits) for d in datas])
         for d, u in zip(datas, tau):
             d.ctrl[:] = u
             for _ in range(substeps):
@@ -61,12 +69,22 @@ def simulate_batch(n_steps: int = 100, starts: np.ndarray | None = None, label: 
         z = np.array([np.r_[d.qpos - GOAL_Q, d.qvel] for d in datas])
         lyap = np.einsum("bi,ij,bj->b", z, P_LYAP, z)
         lyap[list(nan_lyapunov)] = np.nan
-        steps.append(RolloutStep(
-            step=k + 1, t=(k + 1) * control_period, q=np.array([d.qpos for d in datas]),
-            qd=np.array([d.qvel for d in datas]), tau=tau, ee=np.array([arm.ee_position(d) for d in datas]),
-            xpos=np.array([d.xpos for d in datas]), xquat=np.array([d.xquat for d in datas]), lyapunov=lyap))
-        world.append({"geom_xpos": np.array([d.geom_xpos for d in datas]),
-                      "geom_xmat": np.array([d.geom_xmat for d in datas])})
+        steps.append(
+            RolloutStep(
+                step=k + 1,
+                t=(k + 1) * control_period,
+                q=np.array([d.qpos for d in datas]),
+                qd=np.array([d.qvel for d in datas]),
+                tau=tau,
+                ee=np.array([arm.ee_position(d) for d in datas]),
+                xpos=np.array([d.xpos for d in datas]),
+                xquat=np.array([d.xquat for d in datas]),
+                lyapunov=lyap,
+            )
+        )
+        world.append(
+            {"geom_xpos": np.array([d.geom_xpos for d in datas]), "geom_xmat": np.array([d.geom_xmat for d in datas])}
+        )
     return SimBatch(info=info, steps=steps, arm=arm, geom_world=world)
 
 
@@ -82,8 +100,10 @@ def default_scores(batch: SimBatch) -> list[dict]:
     """Score dicts shaped like the engine's records (final distance from the real simulation)."""
     final = batch.steps[-1].ee
     dist = np.linalg.norm(final - batch.info.goal_xy, axis=1) * 1000.0
-    return [{"name": n, "final_distance_mm": float(d), "converged": bool(d < 5.0), "nse_task": 0.1 * (i + 1)}
-            for i, (n, d) in enumerate(zip(batch.info.names, dist))]
+    return [
+        {"name": n, "final_distance_mm": float(d), "converged": bool(d < 5.0), "nse_task": 0.1 * (i + 1)}
+        for i, (n, d) in enumerate(zip(batch.info.names, dist))
+    ]
 
 
 def free_port() -> int:
@@ -109,8 +129,11 @@ def temporal(batches, component):
             ns = rb.column("sim_time").cast(pa.int64()).to_pylist()
             rows += zip(rb.column("step").to_pylist(), ns, rb.column(component).to_pylist())
     rows.sort(key=lambda r: r[0])
-    return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]) * 1e-9,
-            np.array([r[2] for r in rows], dtype=np.float64))
+    return (
+        np.array([r[0] for r in rows]),
+        np.array([r[1] for r in rows]) * 1e-9,
+        np.array([r[2] for r in rows], dtype=np.float64),
+    )
 
 
 def static(batches, component):
@@ -121,5 +144,10 @@ def static(batches, component):
 
 def blueprint_queries(reader: RrdReader, store) -> list[str]:
     """Every ViewContents query expression of one blueprint store."""
-    return [q for c in reader.stream(store=store) for rb in [c.to_record_batch()]
-            if "ViewContents:query" in rb.schema.names for q in rb.column("ViewContents:query").to_pylist()[0]]
+    return [
+        q
+        for c in reader.stream(store=store)
+        for rb in [c.to_record_batch()]
+        if "ViewContents:query" in rb.schema.names
+        for q in rb.column("ViewContents:query").to_pylist()[0]
+    ]

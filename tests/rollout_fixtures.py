@@ -4,7 +4,6 @@ training tests' session cache), and plants of both arm variants."""
 from __future__ import annotations
 
 import numpy as np
-
 from train_fixtures import SHAPE, tiny_demos, trained_run
 
 from arm_imitation.sim.arm import ArmConfig, build_xml
@@ -36,9 +35,14 @@ def table_plant(q_goal=(-0.3, 1.8), **arm):
     """The table-top arm (gravity perpendicular to the arm plane) as a rollout plant."""
     cfg = ArmConfig(variant="table", **arm)
     kin = cfg.kinematics()
-    meta = {"control_period": 0.05, "physics_timestep": cfg.timestep, "q_goal": list(q_goal),
-            "goal_xy": kin.fk(np.asarray(q_goal)).tolist(), "torque_limits": list(cfg.torque_limits),
-            "variant": "table"}
+    meta = {
+        "control_period": 0.05,
+        "physics_timestep": cfg.timestep,
+        "q_goal": list(q_goal),
+        "goal_xy": kin.fk(np.asarray(q_goal)).tolist(),
+        "torque_limits": list(cfg.torque_limits),
+        "variant": "table",
+    }
     return plant_from_demo(build_xml(cfg), meta)
 
 
@@ -51,10 +55,10 @@ class RowwisePolicy:
         self.method = getattr(policy, "method", "")
 
     def act(self, q, qd):
-        return np.concatenate([self.policy.act(q[i:i + 1], qd[i:i + 1]) for i in range(len(q))]).reshape(-1, 2)
+        return np.concatenate([self.policy.act(q[i : i + 1], qd[i : i + 1]) for i in range(len(q))]).reshape(-1, 2)
 
     def lyapunov(self, q, qd):
-        return np.concatenate([self.policy.lyapunov(q[i:i + 1], qd[i:i + 1]) for i in range(len(q))])
+        return np.concatenate([self.policy.lyapunov(q[i : i + 1], qd[i : i + 1]) for i in range(len(q))])
 
     def state(self, q, qd):
         return self.policy.state(q, qd)

@@ -4,14 +4,20 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.sim.arm import VARIANTS, Arm, ArmConfig, build_xml, capsule_inertia, check_warnings
 from arm_imitation.errors import ConfigError, SimulationError
+from arm_imitation.sim.arm import VARIANTS, Arm, ArmConfig, build_xml, capsule_inertia, check_warnings
 
 
 def test_config_is_applied_to_the_compiled_model():
-    cfg = ArmConfig(link_lengths=(0.35, 0.2), link_radii=(0.03, 0.015), link_masses=(2.0, 0.5),
-                    joint_damping=(0.1, 0.02), torque_limits=(10.0, 4.0),
-                    joint_ranges=((-2.0, 2.0), (0.1, 2.5)), timestep=0.001)
+    cfg = ArmConfig(
+        link_lengths=(0.35, 0.2),
+        link_radii=(0.03, 0.015),
+        link_masses=(2.0, 0.5),
+        joint_damping=(0.1, 0.02),
+        torque_limits=(10.0, 4.0),
+        joint_ranges=((-2.0, 2.0), (0.1, 2.5)),
+        timestep=0.001,
+    )
     arm = Arm.from_config(cfg)
     m = arm.model
     np.testing.assert_allclose(m.body("upper_arm").mass, 2.0)
@@ -83,12 +89,19 @@ def test_nan_state_raises_simulation_error():
         check_warnings(data, "test")
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"variant": "wall"}, "vertical"), ({"link_lengths": (0.3, -0.1)}, "link_lengths"),
-    ({"link_radii": (0.2, 0.02)}, "radii"), ({"torque_limits": (8.0,)}, "torque_limits"),
-    ({"joint_damping": (-1.0, 0.0)}, "damping"), ({"joint_ranges": ((1.0, 0.0), (0.0, 1.0))}, "joint_ranges"),
-    ({"timestep": 0.0}, "timestep"), ({"link_masses": (1.0, 0.0)}, "link_masses"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"variant": "wall"}, "vertical"),
+        ({"link_lengths": (0.3, -0.1)}, "link_lengths"),
+        ({"link_radii": (0.2, 0.02)}, "radii"),
+        ({"torque_limits": (8.0,)}, "torque_limits"),
+        ({"joint_damping": (-1.0, 0.0)}, "damping"),
+        ({"joint_ranges": ((1.0, 0.0), (0.0, 1.0))}, "joint_ranges"),
+        ({"timestep": 0.0}, "timestep"),
+        ({"link_masses": (1.0, 0.0)}, "link_masses"),
+    ],
+)
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         ArmConfig(**kwargs)

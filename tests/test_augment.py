@@ -6,7 +6,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_imitation.data.augment import (
-    AugmentConfig, disc_offset, episode_seed, split_tag, start_offset, torque_noise,
+    AugmentConfig,
+    disc_offset,
+    episode_seed,
+    split_tag,
+    start_offset,
+    torque_noise,
 )
 from arm_imitation.errors import ConfigError
 
@@ -59,8 +64,16 @@ def test_torque_noise_statistics_and_determinism():
         torque_noise(0, 10, np.array([-1.0, 0.0]))
 
 
-@pytest.mark.parametrize("kwargs", [{"n_noise": -1}, {"n_goal": 1.5}, {"noise_scale": 0.0},
-                                    {"perturb_radius": -0.01}, {"goal_duration": float("inf")}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"n_noise": -1},
+        {"n_goal": 1.5},
+        {"noise_scale": 0.0},
+        {"perturb_radius": -0.01},
+        {"goal_duration": float("inf")},
+    ],
+)
 def test_bad_config(kwargs):
     with pytest.raises(ConfigError):
         AugmentConfig(**kwargs)

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from train_fixtures import SHAPE, tiny_demos
 
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
 from arm_imitation.learn.policies import m2 as methods
 from arm_imitation.learn.policies.bc import BC, BCConfig
-from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
-
-from train_fixtures import SHAPE, tiny_demos
 
 
 def test_batched_models_equal_single_models():
@@ -17,7 +16,7 @@ def test_batched_models_equal_single_models():
     many = BC(BCConfig(n_models=3, seed=5))
     for e in range(3):
         one = BC(BCConfig(n_models=1, seed=5 + e))
-        assert torch.equal(one(x[e:e + 1])[0], many(x)[e])
+        assert torch.equal(one(x[e : e + 1])[0], many(x)[e])
 
 
 def test_gradients_match_finite_differences():

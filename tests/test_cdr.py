@@ -12,7 +12,11 @@ from mcap_ros2.writer import Writer
 
 from arm_imitation.data.cdr import FixedLayout
 from arm_imitation.data.schema import (
-    JOINT_STATE, POINT_STAMPED, joint_state_layout, point_stamped_layout, schema_text,
+    JOINT_STATE,
+    POINT_STAMPED,
+    joint_state_layout,
+    point_stamped_layout,
+    schema_text,
 )
 
 
@@ -29,9 +33,16 @@ def reference_bytes(schema_name: str, messages: list[dict]) -> list[bytes]:
 
 
 def joint_state_dicts(names, sec, nsec, pos, vel, eff):
-    return [{"header": {"stamp": {"sec": int(s), "nanosec": int(n)}, "frame_id": ""}, "name": names,
-             "position": p, "velocity": v, "effort": e}
-            for s, n, p, v, e in zip(sec, nsec, pos, vel, eff)]
+    return [
+        {
+            "header": {"stamp": {"sec": int(s), "nanosec": int(n)}, "frame_id": ""},
+            "name": names,
+            "position": p,
+            "velocity": v,
+            "effort": e,
+        }
+        for s, n, p, v, e in zip(sec, nsec, pos, vel, eff)
+    ]
 
 
 finite = st.floats(allow_nan=False, width=64)  # includes +-inf, -0.0, subnormals
@@ -41,7 +52,10 @@ finite = st.floats(allow_nan=False, width=64)  # includes +-inf, -0.0, subnormal
 @given(names=st.lists(st.text(min_size=0, max_size=9), min_size=1, max_size=3), data=st.data())
 def test_joint_state_matches_reference_encoder(names, data):
     n, t = len(names), data.draw(st.integers(1, 4))
-    draw = lambda: np.array(data.draw(st.lists(finite, min_size=n * t, max_size=n * t))).reshape(t, n)
+
+    def draw():
+        return np.array(data.draw(st.lists(finite, min_size=n * t, max_size=n * t))).reshape(t, n)
+
     pos, vel, eff = draw(), draw(), draw()
     sec = data.draw(st.lists(st.integers(0, 2**31 - 1), min_size=t, max_size=t))
     nsec = data.draw(st.lists(st.integers(0, 10**9 - 1), min_size=t, max_size=t))
@@ -59,7 +73,9 @@ def test_effort_only_joint_state_matches_reference(names):
     ours = joint_state_layout(names, with_state=False).encode(sec=[0, 1], nanosec=[0, 5], effort=eff)
     ref = reference_bytes(JOINT_STATE, joint_state_dicts(names, [0, 1], [0, 5], [[], []], [[], []], eff.tolist()))
     assert ours == ref
-    dec = DecoderFactory().decoder_for("cdr", Writer(io.BytesIO()).register_msgdef(JOINT_STATE, schema_text(JOINT_STATE)))
+    dec = DecoderFactory().decoder_for(
+        "cdr", Writer(io.BytesIO()).register_msgdef(JOINT_STATE, schema_text(JOINT_STATE))
+    )
     msg = dec(ours[1])
     assert list(msg.name) == names and list(msg.position) == [] and list(msg.effort) == eff[1].tolist()
 
@@ -68,16 +84,21 @@ def test_effort_only_joint_state_matches_reference(names):
 def test_point_stamped_matches_reference(frame):
     pts = np.array([[0.3, 0.15, 0.0], [-1e-300, 1e300, 0.0]])
     ours = point_stamped_layout(frame).encode(sec=[2, 3], nanosec=[50_000_000, 0], point=pts)
-    ref = reference_bytes(POINT_STAMPED, [
-        {"header": {"stamp": {"sec": s, "nanosec": n}, "frame_id": frame}, "point": dict(zip("xyz", p))}
-        for s, n, p in zip([2, 3], [50_000_000, 0], pts.tolist())])
+    ref = reference_bytes(
+        POINT_STAMPED,
+        [
+            {"header": {"stamp": {"sec": s, "nanosec": n}, "frame_id": frame}, "point": dict(zip("xyz", p))}
+            for s, n, p in zip([2, 3], [50_000_000, 0], pts.tolist())
+        ],
+    )
     assert ours == ref
     np.testing.assert_array_equal(point_stamped_layout(frame).decode(ours)["point"], pts)
 
 
 def test_decode_rejects_other_layouts():
-    msgs = joint_state_layout(["a", "b"]).encode(sec=[1], nanosec=[2], position=[[1.0, 2.0]],
-                                                 velocity=[[3.0, 4.0]], effort=[[5.0, 6.0]])
+    msgs = joint_state_layout(["a", "b"]).encode(
+        sec=[1], nanosec=[2], position=[[1.0, 2.0]], velocity=[[3.0, 4.0]], effort=[[5.0, 6.0]]
+    )
     assert joint_state_layout(["a", "c"]).decode(msgs) is None  # same size, different constant byte
     assert joint_state_layout(["a", "bb"]).decode(msgs) is None  # different size
     assert joint_state_layout(["a", "b"], with_state=False).decode(msgs) is None

@@ -10,19 +10,26 @@ import pytest
 import torch
 
 from arm_imitation.atomic import atomic_write_json
-from arm_imitation.learn import checkpoint as ck
 from arm_imitation.errors import CheckpointError
+from arm_imitation.learn import checkpoint as ck
 
 
 def _tensors():
     g = torch.Generator().manual_seed(0)
-    return {"a.weight": torch.randn(3, 4, dtype=torch.float64, generator=g),
-            "b": torch.tensor([1e-300, -0.0, 3.5], dtype=torch.float64), "step": torch.tensor(7)}
+    return {
+        "a.weight": torch.randn(3, 4, dtype=torch.float64, generator=g),
+        "b": torch.tensor([1e-300, -0.0, 3.5], dtype=torch.float64),
+        "step": torch.tensor(7),
+    }
 
 
 def _config():
-    return {"method": "m2", "alpha": "coupling", "plant": {"variant": "vertical", "q_goal": [0.1, 1.2]},
-            "hyper": {"lr": 0.003}}
+    return {
+        "method": "m2",
+        "alpha": "coupling",
+        "plant": {"variant": "vertical", "q_goal": [0.1, 1.2]},
+        "hyper": {"lr": 0.003},
+    }
 
 
 def test_round_trip_is_exact(tmp_path):

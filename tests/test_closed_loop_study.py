@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -54,9 +53,27 @@ def test_jobs_cover_the_full_product():
 def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
     env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_TELEMETRY_ENABLED": "false"}
     out, work = tmp_path / "out", tmp_path / "work"
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "closed_loop_study.py"), "--quick",
-                           "--methods", "m2_coupling", "bc", "--work", str(work), "--out", str(out), "--workers", "2"],
-                          capture_output=True, text=True, env=env, timeout=170, cwd=ROOT)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "tools" / "closed_loop_study.py"),
+            "--quick",
+            "--methods",
+            "m2_coupling",
+            "bc",
+            "--work",
+            str(work),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=170,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("results.json", "table.md", "fig4c_closed_loop_nse.png", "fig5_trajectories.png"):
         assert (out / name).stat().st_size > 0, name
@@ -76,22 +93,37 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
     assert res["paired_vs_bc"]["m2_coupling"]["n"] == 1 and "Paired against BC" in table
     # a second invocation (in-process) reuses every cached job (no retraining): records are identical
     tool = _tool()
-    assert tool.main(["--quick", "--methods", "m2_coupling", "bc", "--work", str(work), "--out", str(out),
-                      "--no-plots"]) == 0
+    assert (
+        tool.main(["--quick", "--methods", "m2_coupling", "bc", "--work", str(work), "--out", str(out), "--no-plots"])
+        == 0
+    )
     assert json.loads((out / "results.json").read_text())["records"] == res["records"]
     assert tool.main(["--quick", "--methods", "m9", "--work", str(work), "--out", str(tmp_path / "o2")]) == 2
     assert "valid" in capsys.readouterr().err
 
 
 def _rec(method, shape, seed, nse):
-    return {"method": method, "shape": shape, "variant": "vertical", "seed": seed, "fold": 6,
-            "scenarios": {"nominal": {"nse_task_median": nse}}}
+    return {
+        "method": method,
+        "shape": shape,
+        "variant": "vertical",
+        "seed": seed,
+        "fold": 6,
+        "scenarios": {"nominal": {"nse_task_median": nse}},
+    }
 
 
 def test_paired_vs_bc_pairs_by_job_and_treats_double_failures_as_ties():
     tool = _tool()
-    recs = [_rec("bc", "A", 0, 0.3), _rec("m2", "A", 0, 0.1), _rec("bc", "B", 0, None), _rec("m2", "B", 0, None),
-            _rec("bc", "C", 1, 0.2), _rec("m2", "C", 1, None), _rec("m2", "D", 0, 0.5)]  # D: no BC partner
+    recs = [
+        _rec("bc", "A", 0, 0.3),
+        _rec("m2", "A", 0, 0.1),
+        _rec("bc", "B", 0, None),
+        _rec("m2", "B", 0, None),
+        _rec("bc", "C", 1, 0.2),
+        _rec("m2", "C", 1, None),
+        _rec("m2", "D", 0, 0.5),
+    ]  # D: no BC partner
     c = tool.paired_vs(recs)["m2"]
     assert c["n"] == 3 and c["median"] == 0.0 and c["fraction_values_lower"] == pytest.approx(1 / 3)
     assert tool.paired_vs([r for r in recs if r["method"] == "m2"]) == {}

@@ -27,11 +27,34 @@ def load_tool():
 def bench_runs(tmp_path_factory) -> dict[str, Path]:
     """Real lasa_m1_benchmark.py runs: Angle, folds 0 and 1, 5 epochs, one folder per method."""
     base = tmp_path_factory.mktemp("m1_runs")
-    procs = {m: subprocess.Popen([sys.executable, str(ROOT / "tools" / "lasa_m1_benchmark.py"), "--method", m,
-                                  "--quick", "--shape", "Angle", "--fold", "0", "1", "--epochs", "5", "--no-plots",
-                                  "--no-progress", "--workers", "1", "--out", str(base / m)],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-             for m in METHODS}
+    procs = {
+        m: subprocess.Popen(
+            [
+                sys.executable,
+                str(ROOT / "tools" / "lasa_m1_benchmark.py"),
+                "--method",
+                m,
+                "--quick",
+                "--shape",
+                "Angle",
+                "--fold",
+                "0",
+                "1",
+                "--epochs",
+                "5",
+                "--no-plots",
+                "--no-progress",
+                "--workers",
+                "1",
+                "--out",
+                str(base / m),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for m in METHODS
+    }
     for m, p in procs.items():
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, f"{m}: {err[-2000:]}"
@@ -53,8 +76,10 @@ def compared(bench_runs, tmp_path_factory) -> Path:
 
 def test_outputs_match_the_records(bench_runs, compared):
     doc = json.loads((compared / "comparison.json").read_text())
-    recs = {m: {(r["shape"], r["fold"]): r for r in json.loads((d / "results.json").read_text())}
-            for m, d in bench_runs.items()}
+    recs = {
+        m: {(r["shape"], r["fold"]): r for r in json.loads((d / "results.json").read_text())}
+        for m, d in bench_runs.items()
+    }
     keys = sorted(recs["skel"])
     assert doc["n_pairs"] == len(keys) == 2
     for m in METHODS:
@@ -126,6 +151,8 @@ def test_copy_of_a_run_gives_zero_difference(bench_runs, tmp_path):
     clone = tmp_path / "clone"
     shutil.copytree(bench_runs["skel"], clone)
     tool = load_tool()
-    assert tool.main(["--run", f"skel={bench_runs['skel']}", "--run", f"copy={clone}", "--out", str(tmp_path / "o")]) == 0
+    assert (
+        tool.main(["--run", f"skel={bench_runs['skel']}", "--run", f"copy={clone}", "--out", str(tmp_path / "o")]) == 0
+    )
     p = json.loads((tmp_path / "o" / "comparison.json").read_text())["paired"]["copy"]
     assert (p["median"], p["lo"], p["hi"], p["wilcoxon_p"]) == (0.0, 0.0, 0.0, 1.0)

@@ -5,14 +5,20 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-
-from arm_imitation.learn.dataset import (DatasetConfig, build_dataset, file_hashes, load_dataset, padded,
-                                   state_from_joints, task_map_from_mjcf)
-from arm_imitation.errors import ConfigError
-from arm_imitation.task.kinematics import TwoLinkKinematics
-from arm_imitation.data.writer import read_demo_dir
-
 from train_fixtures import DEMOS, SHAPE, tiny_demos
+
+from arm_imitation.data.writer import read_demo_dir
+from arm_imitation.errors import ConfigError
+from arm_imitation.learn.dataset import (
+    DatasetConfig,
+    build_dataset,
+    file_hashes,
+    load_dataset,
+    padded,
+    state_from_joints,
+    task_map_from_mjcf,
+)
+from arm_imitation.task.kinematics import TwoLinkKinematics
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +35,7 @@ def test_task_map_is_the_arms_forward_kinematics(records):
     C = task_map_from_mjcf(records[0].mjcf_xml)
     kin = TwoLinkKinematics()
     q = np.random.default_rng(1).uniform(-3, 3, size=(200, 2))
-    y = (np.stack([np.ones(200), np.cos(q[:, 0]), np.sin(q[:, 0]), np.cos(q.sum(1)), np.sin(q.sum(1))], 1) @ C)
+    y = np.stack([np.ones(200), np.cos(q[:, 0]), np.sin(q[:, 0]), np.cos(q.sum(1)), np.sin(q.sum(1))], 1) @ C
     assert np.allclose(y - y[:1], kin.fk(q) - kin.fk(q[:1]), atol=1e-12)
 
 
@@ -54,8 +60,10 @@ def test_holdout_takes_every_file_of_its_demo(records):
     n_held = sum(len(r.t) - 1 for r in records if r.metadata["demo_index"] == 1)
     assert set(d.heldout.demo.tolist()) == {1} and len(d.heldout) == n_held
     assert 1 not in set(d.train.demo.tolist())
-    assert d.heldout.clean.sum() == len(next(r for r in records if r.metadata["demo_index"] == 1
-                                             and r.metadata["episode"] == "clean").t) - 1
+    assert (
+        d.heldout.clean.sum()
+        == len(next(r for r in records if r.metadata["demo_index"] == 1 and r.metadata["episode"] == "clean").t) - 1
+    )
 
 
 def test_default_holdout_and_bad_holdouts(records, data):
@@ -72,8 +80,9 @@ def test_scale_only_normalisation(data):
     b = padded(data.train_episodes, data.norm)
     X, mask = b["X"][0], b["mask"][0]
     raw = np.concatenate([e["x"] for e in data.train_episodes])
-    assert np.array_equal(X[mask] * data.norm.x_scale, raw) or np.allclose(X[mask] * data.norm.x_scale, raw,
-                                                                            rtol=1e-15, atol=0)
+    assert np.array_equal(X[mask] * data.norm.x_scale, raw) or np.allclose(
+        X[mask] * data.norm.x_scale, raw, rtol=1e-15, atol=0
+    )
     assert np.allclose(np.abs(X[mask]).max(axis=0), 1.0)  # max |x_n| = 1 per dimension
     assert np.all(X[~mask] == 0)  # separators carry nothing; a zero state stays zero (no mean shift)
 

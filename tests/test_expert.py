@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.sim.arm import Arm, ArmConfig
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
+from arm_imitation.sim.arm import Arm, ArmConfig
 from arm_imitation.sim.expert import ComputedTorqueExpert, ExpertConfig, run_episode
 from arm_imitation.task.lasa import SHAPES, load_shape
 from arm_imitation.task.reference import RetimedPath, hold_reference, sample_path

@@ -13,8 +13,12 @@ TOOL = ROOT / "tools" / "fig3_skel_vs_lkis.py"
 
 
 def test_quick_run_writes_png_json_md(tmp_path):
-    res = subprocess.run([sys.executable, str(TOOL), "--quick", "--epochs", "3", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, str(TOOL), "--quick", "--epochs", "3", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     assert (tmp_path / "fig3_skel_vs_lkis.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     doc = json.loads((tmp_path / "fig3.json").read_text())
@@ -37,8 +41,12 @@ def test_quick_run_writes_png_json_md(tmp_path):
 
 
 def test_bad_shape_is_a_clear_error(tmp_path):
-    res = subprocess.run([sys.executable, str(TOOL), "--shapes", "Nope", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, str(TOOL), "--shapes", "Nope", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2
     assert "Nope" in res.stderr and "Angle" in res.stderr  # lists the valid names
     assert not any(tmp_path.iterdir())

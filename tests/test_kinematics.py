@@ -1,23 +1,18 @@
 """Two-link kinematics: exact round trips, finite-difference Jacobians, agreement with MuJoCo."""
 
-import ast
-from pathlib import Path
-
 import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arm_imitation.sim.arm import Arm, ArmConfig
 from arm_imitation.errors import ConfigError, UnreachableMappingError
+from arm_imitation.sim.arm import Arm, ArmConfig
 from arm_imitation.task.kinematics import TwoLinkKinematics
 
 KIN = TwoLinkKinematics(0.30, 0.25)
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 elbows = st.floats(0.05, np.pi - 0.05, allow_nan=False)
-
-
 
 
 @settings(max_examples=200, deadline=None)

@@ -12,7 +12,8 @@ from arm_imitation.koopman.nets import make_generators
 
 VARIANTS = [dict(kind="linear", use_u_eq=False), dict(kind="linear", use_u_eq=True)] + [
     dict(kind="coupling", anchored=a, s_mode=s, s_max=b)
-    for a, s, b in itertools.product([True, False], ["normalized", "free"], [2.0, None])]
+    for a, s, b in itertools.product([True, False], ["normalized", "free"], [2.0, None])
+]
 
 
 def _alpha(variant, E=3, n_x=4, n_u=2, seed=0):

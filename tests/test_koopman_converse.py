@@ -5,8 +5,15 @@ import pytest
 import torch
 
 from arm_imitation.errors import StabilityError
-from arm_imitation.koopman.converse import (converse_stabilizable, converse_stable, least_squares_A,
-                                            least_squares_AB, lqr_gain, lyapunov_P, shrink_to_schur)
+from arm_imitation.koopman.converse import (
+    converse_stabilizable,
+    converse_stable,
+    least_squares_A,
+    least_squares_AB,
+    lqr_gain,
+    lyapunov_P,
+    shrink_to_schur,
+)
 from arm_imitation.koopman.m1 import M1, M1Config
 from arm_imitation.koopman.stabilizable import stabilizable_triple
 from arm_imitation.koopman.stable import stable_matrix

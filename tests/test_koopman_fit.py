@@ -13,7 +13,7 @@ def test_warmup_cosine_endpoints_and_monotone_decay(epochs, warmup, final):
     f = [warmup_cosine(e, epochs, warmup, final) for e in range(epochs)]
     assert f[:warmup] == pytest.approx([(e + 1) / warmup for e in range(warmup)])
     assert f[warmup] == pytest.approx(1.0) and f[-1] == pytest.approx(final)
-    assert all(a >= b for a, b in zip(f[warmup:], f[warmup + 1:]))
+    assert all(a >= b for a, b in zip(f[warmup:], f[warmup + 1 :]))
     mid = warmup + (epochs - 1 - warmup) / 2
     if mid.is_integer():
         assert f[int(mid)] == pytest.approx(final + 0.5 * (1 - final))
@@ -29,7 +29,7 @@ class Quadratic(torch.nn.Module):
 
 def test_adam_full_batch_minimises_and_reports_per_model_loss():
     m, seen = Quadratic(), []
-    hist = adam_full_batch(m, lambda: (m.w ** 2).sum(), 300, 0.1, lambda ep: 1.0, lambda ep, v: seen.append((ep, v)))
+    hist = adam_full_batch(m, lambda: (m.w**2).sum(), 300, 0.1, lambda ep: 1.0, lambda ep, v: seen.append((ep, v)))
     assert len(hist) == 300 and [e for e, _ in seen] == list(range(300)) and [v for _, v in seen] == hist
     assert hist[0] == pytest.approx((9 + 4) / 2) and float(m.w.detach().abs().max()) < 1e-2
     assert math.isfinite(hist[-1]) and hist[-1] < 1e-3 * hist[0]

@@ -89,7 +89,9 @@ def test_interface_freeze_subset_and_batching():
         model.loss(X, mask, U=X)
     one = LKIS(LKISConfig(n_models=1, n_x=2, n_z=4, hidden=(5,), seed=(8,)))
     single = one.loss_terms(X[1:2], mask[1:2])["total"]
-    np.testing.assert_allclose(model.loss_terms(X, mask)["total"][1:2].detach().numpy(), single.detach().numpy(), rtol=1e-12)
+    np.testing.assert_allclose(
+        model.loss_terms(X, mask)["total"][1:2].detach().numpy(), single.detach().numpy(), rtol=1e-12
+    )
     sub = model.subset([2])
     assert sub.n_models == 1 and torch.equal(sub.A()[0], model.A()[2]) and sub.config.seed == (9,)
     cert = model.certificate()
@@ -110,7 +112,9 @@ def test_training_reduces_loss_and_freezes_on_training_data():
     assert len(hist) == 60 and seen == list(range(60)) and hist[-1] < hist[0]
     assert all(np.isfinite(hist)) and bool(model.frozen.all())
     with torch.no_grad():
-        np.testing.assert_allclose(model.A().numpy(), model.koopman_matrix(model.encode(X), torch.ones(2, 2, 16, dtype=torch.bool)).numpy())
+        np.testing.assert_allclose(
+            model.A().numpy(), model.koopman_matrix(model.encode(X), torch.ones(2, 2, 16, dtype=torch.bool)).numpy()
+        )
     for p in model.parameters():
         assert p.grad is None or bool(torch.isfinite(p.grad).all())
 

@@ -82,7 +82,9 @@ def test_loss_is_eq13_by_hand():
     A, Z = m.A()[0].detach(), m.encode(X)[0].detach()
     total = 0.0
     for b in range(2):
-        se = np.mean([float(((Z[b, t].detach() - torch.linalg.matrix_power(A, t) @ Z[b, 0]) ** 2).sum()) for t in range(6)])
+        se = np.mean(
+            [float(((Z[b, t].detach() - torch.linalg.matrix_power(A, t) @ Z[b, 0]) ** 2).sum()) for t in range(6)]
+        )
         re = float(((X[0, b] - m.decode(Z[None]).detach()[0, b]) ** 2).sum(-1).mean())
         total += se + 10.0 * re
     assert float(m.loss(X).detach()) == pytest.approx(total, rel=1e-12)

@@ -20,8 +20,19 @@ def _data(E=2, B=3, T=12, n_x=4, n_u=2, seed=0):
 
 
 def _cfg(**kw):
-    base = dict(n_models=2, n_x=4, n_u=2, n_z=7, hidden=(9,), seed=0, c1=2.0, c2=0.5, c3=0.3, c4=0.7,
-                alpha=AlphaConfig(hidden=(5,)))
+    base = dict(
+        n_models=2,
+        n_x=4,
+        n_u=2,
+        n_z=7,
+        hidden=(9,),
+        seed=0,
+        c1=2.0,
+        c2=0.5,
+        c3=0.3,
+        c4=0.7,
+        alpha=AlphaConfig(hidden=(5,)),
+    )
     base.update(kw)
     return M2Config(**base)
 
@@ -120,8 +131,11 @@ def test_batched_equals_unbatched_determinism_and_policy():
     for p, q in zip(m.parameters(), alone.parameters()):
         assert torch.allclose(p.grad[1:2], q.grad, rtol=1e-12, atol=1e-13)
     m.alpha.set_u_eq(torch.tensor([2.0, -1.0], dtype=torch.float64))
-    assert torch.allclose(m.policy(torch.zeros(3, 1, 4, dtype=torch.float64)),
-                          torch.tensor([2.0, -1.0], dtype=torch.float64).expand(3, 1, 2), atol=1e-14)
+    assert torch.allclose(
+        m.policy(torch.zeros(3, 1, 4, dtype=torch.float64)),
+        torch.tensor([2.0, -1.0], dtype=torch.float64).expand(3, 1, 2),
+        atol=1e-14,
+    )
     z = m.encode(X[:, :, 0])
     K = m.matrices()[2]
     assert torch.allclose(m.step(z), m.step(z, z @ K.transpose(-1, -2)), atol=1e-12)
@@ -140,13 +154,21 @@ def test_least_squares_then_converse_fits_a_linear_plant():
     for t in range(29):
         X[:, :, t + 1] = X[:, :, t] @ A.T + U[:, :, t] @ Bp.T
     X, U = torch.from_numpy(X), torch.from_numpy(U)
-    m = M2(M2Config(n_models=1, n_x=3, n_u=2, n_z=3, decoder="projection", alpha=AlphaConfig(kind="linear", use_u_eq=False)))
-    Ah, Bh = least_squares_AB(X[:, :, :-1].reshape(1, -1, 3), U[:, :, :-1].reshape(1, -1, 2), X[:, :, 1:].reshape(1, -1, 3))
+    m = M2(
+        M2Config(
+            n_models=1, n_x=3, n_u=2, n_z=3, decoder="projection", alpha=AlphaConfig(kind="linear", use_u_eq=False)
+        )
+    )
+    Ah, Bh = least_squares_AB(
+        X[:, :, :-1].reshape(1, -1, 3), U[:, :, :-1].reshape(1, -1, 2), X[:, :, 1:].reshape(1, -1, 3)
+    )
     m.set_matrices(Ah, Bh, lqr_gain(Ah, Bh))
     terms = {k: v.detach() for k, v in m.loss_terms(X, U=U).items()}
     assert float(terms["se"]) < 1e-18 * float((X**2).sum())
     A2, B2, K2, Acl = m.matrices()
-    assert torch.allclose(A2[0], torch.from_numpy(A), atol=1e-10) and torch.allclose(B2[0], torch.from_numpy(Bp), atol=1e-10)
+    assert torch.allclose(A2[0], torch.from_numpy(A), atol=1e-10) and torch.allclose(
+        B2[0], torch.from_numpy(Bp), atol=1e-10
+    )
     assert torch.linalg.eigvals(Acl).abs().max() < 1
 
 

@@ -75,8 +75,10 @@ def test_certificate_trained_models():
     g = torch.Generator().manual_seed(0)
     X = torch.randn(2, 4, 15, 3, generator=g, dtype=torch.float64).cumsum(2) * 0.1
     U = torch.randn(2, 4, 15, 1, generator=g, dtype=torch.float64)
-    models = [M1(M1Config(n_models=2, n_x=3, n_z=6, hidden=(8,))),
-              M2(M2Config(n_models=2, n_x=3, n_u=1, n_z=6, hidden=(8,), alpha=AlphaConfig(hidden=(4,))))]
+    models = [
+        M1(M1Config(n_models=2, n_x=3, n_z=6, hidden=(8,))),
+        M2(M2Config(n_models=2, n_x=3, n_u=1, n_z=6, hidden=(8,), alpha=AlphaConfig(hidden=(4,)))),
+    ]
     for m in models:
         opt = torch.optim.Adam(m.parameters(), lr=1e-2)
         first = None

@@ -9,8 +9,7 @@ import torch
 
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.koopman.models import KoopmanModel, make_model
-from arm_imitation.koopman.soc import (SOC, SOCConfig, project_invertible, project_orthogonal, project_psd,
-                                       soc_matrix)
+from arm_imitation.koopman.soc import SOC, SOCConfig, project_invertible, project_orthogonal, project_psd, soc_matrix
 
 
 def _rand(shape, seed, scale=1.0):
@@ -46,7 +45,9 @@ def test_projected_parameters_give_stable_A_over_scales():
         S = project_invertible(_rand((16, 4, 4), seed, scale), 1e-6)
         s = torch.linalg.svdvals(S)
         assert float((s[:, -1] / s[:, 0]).min()) >= 1e-6 * (1 - 1e-9) and float((s[:, 0] - 1).abs().max()) < 1e-12
-        A = soc_matrix(S, project_orthogonal(_rand((16, 4, 4), seed + 1, scale)), project_psd(_rand((16, 4, 4), seed + 2, scale)))
+        A = soc_matrix(
+            S, project_orthogonal(_rand((16, 4, 4), seed + 1, scale)), project_psd(_rand((16, 4, 4), seed + 2, scale))
+        )
         assert float(torch.linalg.eigvals(A).abs().max()) <= 1 + 1e-9
 
 
@@ -79,8 +80,12 @@ def test_fit_recovers_a_feasible_system_and_fit_improves_an_infeasible_one():
     np.testing.assert_allclose(model.A()[0].numpy(), A_true.numpy(), atol=1e-8)
     np.testing.assert_allclose(model.simulate(X[:, :, 0], 16).numpy(), X.numpy(), atol=1e-7)
     R = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
-    A_rot = 0.9 * torch.tensor([[0.8, -0.6, 0], [0.6, 0.8, 0], [0, 0, 1.0]], dtype=torch.float64) @ torch.diag(
-        torch.tensor([1.0, 1.0, 0.5], dtype=torch.float64)) @ R  # non-normal product: polar init is not optimal
+    A_rot = (
+        0.9
+        * torch.tensor([[0.8, -0.6, 0], [0.6, 0.8, 0], [0, 0, 1.0]], dtype=torch.float64)
+        @ torch.diag(torch.tensor([1.0, 1.0, 0.5], dtype=torch.float64))
+        @ R
+    )  # non-normal product: polar init is not optimal
     traj = [x]
     for _ in range(15):
         traj.append(traj[-1] @ A_rot.T)

@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 import torch
 
-from arm_imitation.koopman.stabilizable import (S_from_gain, gain_from_S, left_annihilator, paper_open_loop,
-                                                stabilizable_triple)
+from arm_imitation.koopman.stabilizable import (
+    S_from_gain,
+    gain_from_S,
+    left_annihilator,
+    paper_open_loop,
+    stabilizable_triple,
+)
 from arm_imitation.koopman.stable import stable_matrix
 
 SCALES = [1e-3, 1e-1, 1.0, 1e1, 1e3]
@@ -71,8 +76,11 @@ def test_stabilizable_triple_guarantees(N, m):
         assert torch.equal(B2, B)
         assert (_rho(A_cl) < 1).all()
         res = torch.linalg.matrix_norm(A + B @ K - A_cl, 2)
-        scale = (torch.linalg.matrix_norm(A, 2) + torch.linalg.matrix_norm(B, 2) * torch.linalg.matrix_norm(K, 2)
-                 + torch.linalg.matrix_norm(A_cl, 2))
+        scale = (
+            torch.linalg.matrix_norm(A, 2)
+            + torch.linalg.matrix_norm(B, 2) * torch.linalg.matrix_norm(K, 2)
+            + torch.linalg.matrix_norm(A_cl, 2)
+        )
         assert (res <= 1e-13 * scale).all(), (res / scale).max()
         assert (res <= 1e-10 * torch.clamp(scale, min=1.0)).all()
 

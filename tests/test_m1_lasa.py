@@ -10,11 +10,11 @@ import pytest
 import torch
 from scipy.interpolate import CubicSpline
 
-from arm_imitation.task import lasa
-from arm_imitation.paper.m1 import skel as ml
-from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.errors import ConfigError, UnknownShapeError
 from arm_imitation.koopman.converse import least_squares_A, shrink_to_schur
+from arm_imitation.paper.m1 import runner as mb
+from arm_imitation.paper.m1 import skel as ml
+from arm_imitation.task import lasa
 
 ROOT = Path(__file__).resolve().parents[1]
 from arm_imitation.paper.m1 import benchmark as bench  # noqa: E402
@@ -32,8 +32,13 @@ def regenerate(demo, dt=0.05):
     """The NOTES.md recipe, written independently: not-a-knot splines of pos and vel, grid k·dt <= t_end, last = 0."""
     t = np.arange(0.0, demo.t[-1] + 1e-12, dt)
     t = t[t <= demo.t[-1]]
-    out = np.concatenate([CubicSpline(demo.t, demo.pos, bc_type="not-a-knot")(t),
-                          CubicSpline(demo.t, demo.vel, bc_type="not-a-knot")(t)], axis=1)
+    out = np.concatenate(
+        [
+            CubicSpline(demo.t, demo.pos, bc_type="not-a-knot")(t),
+            CubicSpline(demo.t, demo.vel, bc_type="not-a-knot")(t),
+        ],
+        axis=1,
+    )
     out[-1] = 0.0
     return t, out
 
@@ -99,8 +104,18 @@ def test_metrics_are_exact_on_known_cases():
 
 def test_summarize_matches_numpy():
     rng = np.random.default_rng(1)
-    recs = [{"shape": s, "fold": k, "nse": float(v), "pos_rmse_mm": float(v * 10), "train_nse": 0.5 * float(v),
-             "spectral_radius": 0.9} for s in ("A", "B") for k, v in enumerate(rng.lognormal(-3, 1.5, 7))]
+    recs = [
+        {
+            "shape": s,
+            "fold": k,
+            "nse": float(v),
+            "pos_rmse_mm": float(v * 10),
+            "train_nse": 0.5 * float(v),
+            "spectral_radius": 0.9,
+        }
+        for s in ("A", "B")
+        for k, v in enumerate(rng.lognormal(-3, 1.5, 7))
+    ]
     recs[3]["nse"] = 1.5
     agg = mb.summarize(recs)
     v = np.array([r["nse"] for r in recs])
@@ -215,7 +230,9 @@ def test_cli_quick_smoke_writes_all_outputs(tmp_path):
     rc = bench.main(["--quick", "--epochs", "5", "--threads", "1", "--no-progress", "--out", str(tmp_path)])
     assert rc == 0
     recs = json.loads((tmp_path / "results.json").read_text())
-    assert len(recs) == 4 and {(r["shape"], r["fold"]) for r in recs} == {(s, k) for s in ("Angle", "Sine") for k in (0, 3)}
+    assert len(recs) == 4 and {(r["shape"], r["fold"]) for r in recs} == {
+        (s, k) for s in ("Angle", "Sine") for k in (0, 3)
+    }
     for r in recs:
         assert {"shape", "fold", "nse", "pos_rmse_mm", "spectral_radius", "train_seconds", "train_nse"} <= set(r)
         assert 0 < r["spectral_radius"] < 1 and r["train_seconds"] > 0 and r["set"] == "single"
@@ -226,10 +243,18 @@ def test_cli_quick_smoke_writes_all_outputs(tmp_path):
     assert "NSE median" in (tmp_path / "summary.md").read_text()
 
 
-@pytest.mark.parametrize("argv, needle", [(["--method", "dmd"], "skel"), (["--shape", "Sinus"], "Sine"),
-                                          (["--fold", "9"], "0, 1, 2"), (["--option", "epoch=3"], "warmup_epochs"),
-                                          (["--option", "lr=fast"], "float"), (["--plot-shapes", "Worm"], "Angle"),
-                                          (["--workers", "0"], "workers")])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--method", "dmd"], "skel"),
+        (["--shape", "Sinus"], "Sine"),
+        (["--fold", "9"], "0, 1, 2"),
+        (["--option", "epoch=3"], "warmup_epochs"),
+        (["--option", "lr=fast"], "float"),
+        (["--plot-shapes", "Worm"], "Angle"),
+        (["--workers", "0"], "workers"),
+    ],
+)
 def test_cli_rejects_bad_input_and_writes_nothing(tmp_path, capsys, argv, needle):
     assert bench.main([*argv, "--quick", "--no-progress", "--out", str(tmp_path / "o")]) == 2
     assert needle in capsys.readouterr().err
@@ -245,8 +270,10 @@ def test_cli_options_override_config_fields():
 
 
 def test_pure_module_imports_no_simulator_or_plotting():
-    code = ("import sys; import arm_imitation.paper.m1.skel; "
-            "print(sorted(m for m in ('mujoco', 'mcap', 'rerun', 'matplotlib') if m in sys.modules))")
+    code = (
+        "import sys; import arm_imitation.paper.m1.skel; "
+        "print(sorted(m for m in ('mujoco', 'mcap', 'rerun', 'matplotlib') if m in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"
 
@@ -261,7 +288,7 @@ def test_pack_windows_are_exact_suffixes_of_the_training_demos():
             torch.testing.assert_close(X3[e, 3 * j], X1[e, j], rtol=0, atol=0)
             for k, s in enumerate((10, 20)):
                 row, mrow = X3[e, 3 * j + k + 1], m3[e, 3 * j + k + 1]
-                assert int(mrow.sum()) == len(x) - s and not bool(mrow[len(x) - s:].any())
+                assert int(mrow.sum()) == len(x) - s and not bool(mrow[len(x) - s :].any())
                 np.testing.assert_array_equal(row[: len(x) - s].numpy(), x[s:])
     with pytest.raises(ConfigError, match="window_starts"):
         ml.SkelConfig(window_starts=0)

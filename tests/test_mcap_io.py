@@ -22,20 +22,38 @@ from mcap_ros2.writer import Writer
 from arm_imitation import atomic
 from arm_imitation.data import writer as mcap_io
 from arm_imitation.data.demo import ARRAY_FIELDS
-from arm_imitation.errors import ConfigError, McapReadError
 from arm_imitation.data.writer import (
-    REQUIRED_METADATA_KEYS, DemoRecord, demo_paths, read_demo, read_demo_dir, time_grid, write_demo,
+    REQUIRED_METADATA_KEYS,
+    DemoRecord,
+    demo_paths,
+    read_demo,
+    read_demo_dir,
+    time_grid,
+    write_demo,
 )
+from arm_imitation.errors import ConfigError, McapReadError
 
 MJCF = '<mujoco model="two_link_arm">\n  <compiler angle="radian"/>\n  <!-- ünïcode -->\n</mujoco>\n'
 
 
 def make_metadata(**over):
     meta = dict(
-        shape="Angle", demo_index=3, episode="clean", control_period=0.05, physics_timestep=0.002,
-        workspace_origin=[0.30, 0.15], workspace_scale=0.003, goal_xy=[0.30, 0.15], q_goal=[0.1, 2.0],
-        variant="vertical", expert_gains={"kp": 100.0, "kd": 20.0}, joint_names=["shoulder", "elbow"],
-        torque_limits=[8.0, 3.0], package_version="0.1.0", seed=12345, noise_std=[0.0, 0.0],
+        shape="Angle",
+        demo_index=3,
+        episode="clean",
+        control_period=0.05,
+        physics_timestep=0.002,
+        workspace_origin=[0.30, 0.15],
+        workspace_scale=0.003,
+        goal_xy=[0.30, 0.15],
+        q_goal=[0.1, 2.0],
+        variant="vertical",
+        expert_gains={"kp": 100.0, "kd": 20.0},
+        joint_names=["shoulder", "elbow"],
+        torque_limits=[8.0, 3.0],
+        package_version="0.1.0",
+        seed=12345,
+        noise_std=[0.0, 0.0],
     )
     meta.update(over)
     return meta
@@ -48,8 +66,9 @@ def make_record(n_steps=60, seed=0, dt=0.05, **meta_over):
     arrays["q"][0] = [-0.0, 5e-324]
     arrays["qd"][1] = [1.0 / 3.0, np.nextafter(1.0, 2.0)]
     arrays["tau"][2] = [1.7976931348623157e308, -2.2250738585072014e-308]
-    return DemoRecord(metadata=make_metadata(control_period=dt, **meta_over), t=time_grid(n_steps, dt),
-                      mjcf_xml=MJCF, **arrays)
+    return DemoRecord(
+        metadata=make_metadata(control_period=dt, **meta_over), t=time_grid(n_steps, dt), mjcf_xml=MJCF, **arrays
+    )
 
 
 @pytest.fixture(scope="module")
@@ -79,20 +98,24 @@ def test_round_trip_is_exact(written):
 
 
 def test_metadata_is_normalised_and_extra_keys_survive(tmp_path):
-    rec = make_record(n_steps=5, extra={"nested": (1, 2.5, None), "txt": "äß"},
-                      seed=np.int64(7), goal_xy=np.array([0.3, 0.15]))
+    rec = make_record(
+        n_steps=5, extra={"nested": (1, 2.5, None), "txt": "äß"}, seed=np.int64(7), goal_xy=np.array([0.3, 0.15])
+    )
     assert rec.metadata["extra"]["nested"] == [1, 2.5, None] and type(rec.metadata["seed"]) is int
     back = read_demo(write_demo(tmp_path / "demo_0.mcap", rec))
     assert back.metadata == rec.metadata and back.metadata["goal_xy"] == [0.3, 0.15]
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(n_steps=st.integers(1, 40), dt=st.sampled_from([0.05, 0.01, 0.002, 1 / 3, 0.1]),
-       data=st.data())
+@given(n_steps=st.integers(1, 40), dt=st.sampled_from([0.05, 0.01, 0.002, 1 / 3, 0.1]), data=st.data())
 def test_round_trip_property(tmp_path, n_steps, dt, data):
     floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
-    arrays = {f: np.array(data.draw(st.lists(floats, min_size=2 * n_steps, max_size=2 * n_steps)),
-                          dtype=np.float64).reshape(n_steps, 2) for f in ARRAY_FIELDS}
+    arrays = {
+        f: np.array(data.draw(st.lists(floats, min_size=2 * n_steps, max_size=2 * n_steps)), dtype=np.float64).reshape(
+            n_steps, 2
+        )
+        for f in ARRAY_FIELDS
+    }
     rec = DemoRecord(metadata=make_metadata(control_period=dt), t=time_grid(n_steps, dt), mjcf_xml=MJCF, **arrays)
     path = tmp_path / f"demo_{n_steps}.mcap"
     write_demo(path, rec, chunk_size=512)
@@ -107,8 +130,12 @@ def test_plain_mcap_reader_decodes_everything(written):
         assert reader.get_header().profile == "ros2"
         summary = reader.get_summary()
         topics = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
-        assert topics == {"/joint_states": "sensor_msgs/msg/JointState", "/expert/effort": "sensor_msgs/msg/JointState",
-                          "/ee/measured": "geometry_msgs/msg/PointStamped", "/ee/reference": "geometry_msgs/msg/PointStamped"}
+        assert topics == {
+            "/joint_states": "sensor_msgs/msg/JointState",
+            "/expert/effort": "sensor_msgs/msg/JointState",
+            "/ee/measured": "geometry_msgs/msg/PointStamped",
+            "/ee/reference": "geometry_msgs/msg/PointStamped",
+        }
         assert set(summary.statistics.channel_message_counts.values()) == {80}
         assert len(summary.chunk_indexes) > 5  # small chunks
         js = list(reader.iter_decoded_messages(topics=["/joint_states"]))
@@ -123,7 +150,9 @@ def test_plain_mcap_reader_decodes_everything(written):
         assert dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec == msg.log_time == round(k * 0.05 * 1e9)
     assert [(d.point.x, d.point.y, d.point.z) for *_, d in ee] == [(x, y, 0.0) for x, y in record.ee.tolist()]
     assert ee[0].decoded_message.header.frame_id == "world"
-    assert [(a.name, a.media_type, a.data.decode()) for a in attachments] == [("two_link_arm.xml", "application/xml", MJCF)]
+    assert [(a.name, a.media_type, a.data.decode()) for a in attachments] == [
+        ("two_link_arm.xml", "application/xml", MJCF)
+    ]
     assert {k: json.loads(v) for k, v in metadata["arm_imitation"].items()} == record.metadata
     assert metadata["arm_imitation.file"]["n_steps"] == "80"
 
@@ -135,8 +164,13 @@ def test_rerun_mcap_import_sees_joint_states(written, tmp_path):
     rerun_cli = Path(sys.executable).with_name("rerun")
     out = tmp_path / "demo.rrd"
     env = dict(os.environ, RERUN_TELEMETRY_ENABLED="false")
-    subprocess.run([str(rerun_cli), "mcap", "convert", str(path), "-o", str(out)], check=True,
-                   capture_output=True, env=env, timeout=60)
+    subprocess.run(
+        [str(rerun_cli), "mcap", "convert", str(path), "-o", str(out)],
+        check=True,
+        capture_output=True,
+        env=env,
+        timeout=60,
+    )
     chunks = rrc.RrdReader(out).stream().to_chunks()
     entities = {str(c.entity_path) for c in chunks}
     assert {"/joint_states", "/joint_states/position", "/joint_states/effort", "/ee/measured"} <= entities
@@ -191,7 +225,9 @@ def test_truncated_files_raise_with_recovered_prefix(written, tmp_path):
     assert len(per_chunk) == len(chunks) > 5
     first = chunks[0].chunk_start_offset
     cuts = [(9, 0), (first // 2, 0), (first, 0)]  # (bytes kept, complete chunks before the cut)
-    cuts += [(c.chunk_start_offset + c.chunk_length // 2, i) for i, c in enumerate(chunks) if i in (0, 1, 3, len(chunks) - 1)]
+    cuts += [
+        (c.chunk_start_offset + c.chunk_length // 2, i) for i, c in enumerate(chunks) if i in (0, 1, 3, len(chunks) - 1)
+    ]
     for n_bytes, n_chunks in cuts:
         cut = cut_copy(path, tmp_path / f"cut_{n_bytes}.mcap", n_bytes)
         with pytest.raises(McapReadError) as info:
@@ -206,9 +242,14 @@ def test_truncated_files_raise_with_recovered_prefix(written, tmp_path):
             assert "of 80 expected" in str(err)
         else:
             assert part.metadata is None
-        for key, topic in (("q", "/joint_states"), ("tau", "/joint_states"), ("tau_expert", "/expert/effort"),
-                           ("ee", "/ee/measured"), ("ee_ref", "/ee/reference")):
-            np.testing.assert_array_equal(part.arrays[key], getattr(record, key)[:expected[topic]])
+        for key, topic in (
+            ("q", "/joint_states"),
+            ("tau", "/joint_states"),
+            ("tau_expert", "/expert/effort"),
+            ("ee", "/ee/measured"),
+            ("ee_ref", "/ee/reference"),
+        ):
+            np.testing.assert_array_equal(part.arrays[key], getattr(record, key)[: expected[topic]])
     assert 60 < sum(c["/joint_states"] for c in per_chunk[:-1]) < 80
 
 
@@ -279,17 +320,38 @@ def reference_messages(record: DemoRecord, names=None, stamp_shift_ns=0):
     out = {t: [] for t in mcap_io.TOPICS}
     for k in range(record.n_steps):
         ns = round(k * record.metadata["control_period"] * 1e9) + (stamp_shift_ns if k == 2 else 0)
-        head = lambda frame: {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9}, "frame_id": frame}
-        out["/joint_states"].append({"header": head(""), "name": names, "position": record.q[k].tolist(),
-                                     "velocity": record.qd[k].tolist(), "effort": record.tau[k].tolist()})
+
+        def head(frame, ns=ns):
+            return {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9}, "frame_id": frame}
+
+        out["/joint_states"].append(
+            {
+                "header": head(""),
+                "name": names,
+                "position": record.q[k].tolist(),
+                "velocity": record.qd[k].tolist(),
+                "effort": record.tau[k].tolist(),
+            }
+        )
         out["/expert/effort"].append({"header": head(""), "name": names, "effort": record.tau_expert[k].tolist()})
         for topic, xy in (("/ee/measured", record.ee[k]), ("/ee/reference", record.ee_ref[k])):
             out[topic].append({"header": head("world"), "point": {"x": xy[0], "y": xy[1], "z": 0.0}})
     return out
 
 
-def write_variant(path: Path, record: DemoRecord, *, drop_key=None, attach=True, topic_schema=None,
-                  skip_topic=None, schema_prefix="", names=None, stamp_shift_ns=0, extra_channel=False):
+def write_variant(
+    path: Path,
+    record: DemoRecord,
+    *,
+    drop_key=None,
+    attach=True,
+    topic_schema=None,
+    skip_topic=None,
+    schema_prefix="",
+    names=None,
+    stamp_shift_ns=0,
+    extra_channel=False,
+):
     """Write a demo with mcap_ros2's generic writer (not our encoder), optionally with one defect."""
     meta = {k: v for k, v in record.metadata.items() if k != drop_key}
     messages = reference_messages(record, names, stamp_shift_ns)
@@ -299,7 +361,9 @@ def write_variant(path: Path, record: DemoRecord, *, drop_key=None, attach=True,
             w.add_attachment(0, 0, mcap_io.MJCF_ATTACHMENT_NAME, mcap_io.MJCF_MEDIA_TYPE, record.mjcf_xml.encode())
         w.add_metadata(mcap_io.METADATA_NAME, {k: json.dumps(v) for k, v in meta.items()})
         w.add_metadata(mcap_io.FILE_INFO_NAME, mcap_io._file_info(record))
-        schemas = {t: w.register_msgdef(n, schema_prefix + mcap_io.schema_text(n)) for t, n in mcap_io.TOPIC_SCHEMAS.items()}
+        schemas = {
+            t: w.register_msgdef(n, schema_prefix + mcap_io.schema_text(n)) for t, n in mcap_io.TOPIC_SCHEMAS.items()
+        }
         if topic_schema:
             schemas["/joint_states"] = w.register_msgdef(topic_schema, "string data\n")
             messages["/joint_states"] = [{"data": "x"}] * record.n_steps
@@ -334,7 +398,9 @@ def test_joint_names_stamps_and_channels_are_checked(tmp_path):
 
 def test_wrong_schema_names_expected_and_found(tmp_path):
     bad = write_variant(tmp_path / "demo_0.mcap", make_record(5), topic_schema="std_msgs/msg/String")
-    with pytest.raises(McapReadError, match=r"/joint_states has schema 'std_msgs/msg/String'.*expected 'sensor_msgs/msg/JointState'") as info:
+    with pytest.raises(
+        McapReadError, match=r"/joint_states has schema 'std_msgs/msg/String'.*expected 'sensor_msgs/msg/JointState'"
+    ) as info:
         read_demo(bad)
     part = info.value.recovered  # every McapReadError carries what could be read
     assert part.counts["/joint_states"] == 5 and part.metadata is not None and part.arrays == {}
@@ -395,24 +461,28 @@ def test_atomic_write_leaves_no_temp_and_keeps_good_file_on_failure(tmp_path):
 
 
 # ---------------------------------------------------------------------------- record validation
-@pytest.mark.parametrize("change, match", [
-    (dict(t=np.arange(5) * 0.05 + 1e-12), "t must equal np.arange"),
-    (dict(t=np.cumsum(np.full(5, 0.05)) - 0.05), "t must equal np.arange"),
-    (dict(q=np.zeros((5, 2), dtype=np.float32)), "q must be float64"),
-    (dict(qd=np.zeros((4, 2))), r"qd must have shape \(5, 2\)"),
-    (dict(ee=np.array([[0, 0]] * 4 + [[np.nan, 0]], dtype=float)), "ee has a non-finite value at step 4"),
-    (dict(mjcf_xml="  "), "mjcf_xml"),
-    (dict(metadata={"shape": "Angle"}), "missing required keys"),
-    (dict(metadata=make_metadata(joint_names=["a"])), "joint_names"),
-    (dict(metadata=make_metadata(control_period=0)), "control_period"),
-    (dict(metadata=make_metadata(seed=object())), "not JSON-serializable"),
-    (dict(metadata=make_metadata(noise_std=[float("nan"), 0.0])), "NaN"),
-    (dict(metadata=make_metadata(variant="\udc80")), "UTF-8"),
-    (dict(mjcf_xml="<mujoco>\ud800</mujoco>"), "UTF-8"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(t=np.arange(5) * 0.05 + 1e-12), "t must equal np.arange"),
+        (dict(t=np.cumsum(np.full(5, 0.05)) - 0.05), "t must equal np.arange"),
+        (dict(q=np.zeros((5, 2), dtype=np.float32)), "q must be float64"),
+        (dict(qd=np.zeros((4, 2))), r"qd must have shape \(5, 2\)"),
+        (dict(ee=np.array([[0, 0]] * 4 + [[np.nan, 0]], dtype=float)), "ee has a non-finite value at step 4"),
+        (dict(mjcf_xml="  "), "mjcf_xml"),
+        (dict(metadata={"shape": "Angle"}), "missing required keys"),
+        (dict(metadata=make_metadata(joint_names=["a"])), "joint_names"),
+        (dict(metadata=make_metadata(control_period=0)), "control_period"),
+        (dict(metadata=make_metadata(seed=object())), "not JSON-serializable"),
+        (dict(metadata=make_metadata(noise_std=[float("nan"), 0.0])), "NaN"),
+        (dict(metadata=make_metadata(variant="\udc80")), "UTF-8"),
+        (dict(mjcf_xml="<mujoco>\ud800</mujoco>"), "UTF-8"),
+    ],
+)
 def test_record_validation(change, match):
-    fields = dict(metadata=make_metadata(), t=time_grid(5, 0.05), mjcf_xml=MJCF,
-                  **{f: np.zeros((5, 2)) for f in ARRAY_FIELDS})
+    fields = dict(
+        metadata=make_metadata(), t=time_grid(5, 0.05), mjcf_xml=MJCF, **{f: np.zeros((5, 2)) for f in ARRAY_FIELDS}
+    )
     fields.update(change)
     with pytest.raises(ConfigError, match=match):
         DemoRecord(**fields)
@@ -420,20 +490,50 @@ def test_record_validation(change, match):
 
 def test_required_keys_are_the_documented_ones():
     assert set(REQUIRED_METADATA_KEYS) == {
-        "shape", "demo_index", "episode", "control_period", "physics_timestep", "workspace_origin",
-        "workspace_scale", "goal_xy", "q_goal", "variant", "expert_gains", "joint_names",
-        "torque_limits", "package_version", "seed", "noise_std"}
+        "shape",
+        "demo_index",
+        "episode",
+        "control_period",
+        "physics_timestep",
+        "workspace_origin",
+        "workspace_scale",
+        "goal_xy",
+        "q_goal",
+        "variant",
+        "expert_gains",
+        "joint_names",
+        "torque_limits",
+        "package_version",
+        "seed",
+        "noise_std",
+    }
 
 
 # ------------------------------------------------------------------------------------ folders
 def test_read_demo_dir_natural_order(tmp_path):
-    names = ["demo_10.mcap", "demo_2.mcap", "demo_0_noise1.mcap", "demo_0.mcap", "demo_0_noise0.mcap",
-             "demo_1_goal0.mcap", "demo_0_noise10.mcap", "demo_0_noise2.mcap"]
+    names = [
+        "demo_10.mcap",
+        "demo_2.mcap",
+        "demo_0_noise1.mcap",
+        "demo_0.mcap",
+        "demo_0_noise0.mcap",
+        "demo_1_goal0.mcap",
+        "demo_0_noise10.mcap",
+        "demo_0_noise2.mcap",
+    ]
     for i, name in enumerate(names):
         write_demo(tmp_path / name, make_record(3, seed=i, demo_index=i))
     (tmp_path / "notes.txt").write_text("ignored")
-    order = ["demo_0.mcap", "demo_0_noise0.mcap", "demo_0_noise1.mcap", "demo_0_noise2.mcap",
-             "demo_0_noise10.mcap", "demo_1_goal0.mcap", "demo_2.mcap", "demo_10.mcap"]
+    order = [
+        "demo_0.mcap",
+        "demo_0_noise0.mcap",
+        "demo_0_noise1.mcap",
+        "demo_0_noise2.mcap",
+        "demo_0_noise10.mcap",
+        "demo_1_goal0.mcap",
+        "demo_2.mcap",
+        "demo_10.mcap",
+    ]
     assert [p.name for p in demo_paths(tmp_path)] == order
     records = read_demo_dir(tmp_path)
     assert [r.metadata["demo_index"] for r in records] == [names.index(n) for n in order]

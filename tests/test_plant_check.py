@@ -3,9 +3,9 @@
 import mujoco
 import numpy as np
 import pytest
-
 from rollout_fixtures import heldout_record, m2_run, table_plant
 
+from arm_imitation.errors import ConfigError
 from arm_imitation.eval.plant_check import PlantCheckConfig, linearise, one_period, plant_check
 from arm_imitation.sim.plant import JointPD, plant_from_demo
 
@@ -32,8 +32,13 @@ def analytic_closed_loop(plant, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
     return np.linalg.matrix_power(Phi, plant.substeps) + S @ Gamma @ K
 
 
-@pytest.mark.parametrize("kp, kd", [(np.diag([2.0, 1.0]), np.diag([0.3, 0.1])),
-                                    (np.array([[1.5, 0.4], [0.2, 0.8]]), np.array([[0.2, 0.05], [0.0, 0.1]]))])
+@pytest.mark.parametrize(
+    "kp, kd",
+    [
+        (np.diag([2.0, 1.0]), np.diag([0.3, 0.1])),
+        (np.array([[1.5, 0.4], [0.2, 0.8]]), np.array([[0.2, 0.05], [0.0, 0.1]])),
+    ],
+)
 def test_fd_linearisation_matches_analytic_map(kp, kd):
     plant = table_plant()
     pd = JointPD(plant.q_goal, kp, kd)
@@ -83,5 +88,5 @@ def test_real_checkpoint_plant_check():
     x = np.r_[plant.q_goal, 0.0, 0.0]
     F = one_period(plant, policy, np.vstack([x, x]))
     np.testing.assert_array_equal(F[0], F[1])
-    with pytest.raises(Exception):
+    with pytest.raises(ConfigError):
         PlantCheckConfig(h=0.0)

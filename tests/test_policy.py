@@ -9,17 +9,20 @@ import shutil
 import numpy as np
 import pytest
 import torch
-
-from arm_imitation.learn.policies import m2 as methods
-from arm_imitation.learn.checkpoint import load_policy_files
-from arm_imitation.learn.dataset import DatasetConfig, load_dataset
-from arm_imitation.errors import CheckpointError, DataShapeError
-from arm_imitation.learn.deploy import load_policy
-
 from train_fixtures import SHAPE, tiny_demos, trained_run
 
-RUNS = {"m2_coupling": {}, "m2_linear": {"alpha": "linear"}, "bc": {"method": "bc"},
-        "m2_task_proj": {"state": "task", "decoder": "projection"}}
+from arm_imitation.errors import CheckpointError, DataShapeError
+from arm_imitation.learn.checkpoint import load_policy_files
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset
+from arm_imitation.learn.deploy import load_policy
+from arm_imitation.learn.policies import m2 as methods
+
+RUNS = {
+    "m2_coupling": {},
+    "m2_linear": {"alpha": "linear"},
+    "bc": {"method": "bc"},
+    "m2_task_proj": {"state": "task", "decoder": "projection"},
+}
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +53,7 @@ def test_act_equals_the_torch_policy(run, data):
     tau = pol.act(q, qd)
     assert tau.shape == (50, 2)
     assert np.allclose(tau, ref, rtol=1e-12, atol=1e-12)
-    rows = np.stack([pol.act(q[i:i + 1], qd[i:i + 1])[0] for i in range(5)])
+    rows = np.stack([pol.act(q[i : i + 1], qd[i : i + 1])[0] for i in range(5)])
     assert np.allclose(rows, tau[:5], rtol=1e-13, atol=1e-13)  # batched == one at a time
 
 

@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from arm_imitation.cli.record_demos import build_parser, main
+from arm_imitation.data.writer import REQUIRED_METADATA_KEYS, read_demo, read_demo_dir
 from arm_imitation.sim.arm import ArmConfig, build_xml
 from arm_imitation.task.kinematics import TwoLinkKinematics
-from arm_imitation.data.writer import REQUIRED_METADATA_KEYS, read_demo, read_demo_dir
-from arm_imitation.cli.record_demos import build_parser, main
 
 KIN = TwoLinkKinematics(0.30, 0.25)
 GOAL = np.array([0.30, 0.15])
@@ -110,11 +110,17 @@ def test_unreachable_mapping_writes_nothing(tmp_path, capsys):
     assert not any(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("extra, match", [
-    (("--control-period", "0.0501"), "whole multiple"), (("--augment", "shake"), "valid"),
-    (("--demo", "9"), "0..6"), (("--singularity-margin", "-1"), "singularity_margin"),
-    (("--goal", "0.3", "nan"), "goal"), (("--workers", "0"), "workers"),
-])
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (("--control-period", "0.0501"), "whole multiple"),
+        (("--augment", "shake"), "valid"),
+        (("--demo", "9"), "0..6"),
+        (("--singularity-margin", "-1"), "singularity_margin"),
+        (("--goal", "0.3", "nan"), "goal"),
+        (("--workers", "0"), "workers"),
+    ],
+)
 def test_bad_options_exit_2(tmp_path, capsys, extra, match):
     assert _run("--shape", "Line", "--out", tmp_path, *extra) == 2
     assert match in capsys.readouterr().err

@@ -8,7 +8,12 @@ from arm_imitation.errors import ConfigError
 from arm_imitation.task.kinematics import TwoLinkKinematics
 from arm_imitation.task.lasa import SHAPES, load_shape
 from arm_imitation.task.reference import (
-    ReferenceConfig, RetimedPath, control_times, hold_reference, sample_path, smootherstep,
+    ReferenceConfig,
+    RetimedPath,
+    control_times,
+    hold_reference,
+    sample_path,
+    smootherstep,
 )
 from arm_imitation.task.workspace import WorkspaceMap
 

@@ -33,10 +33,26 @@ def test_wrapper_script_is_executable():
 def seed_benchmark(folder: Path, method: str, nse: np.ndarray) -> None:
     """A results.json in lasa_m1_benchmark.py's per-fit record format (values chosen by the test)."""
     folder.mkdir(parents=True)
-    recs = [{"shape": "Angle", "fold": k, "set": "single", "method": method, "nse": float(v),
-             "train_nse": float(v) / 2, "pos_rmse_mm": 5.0, "spectral_radius": 0.99, "n_test_samples": 50,
-             "seed": k, "epochs": 5, "batch": 0, "batch_size": 7, "train_seconds": 0.1, "final_loss": 0.1}
-            for k, v in enumerate(nse)]
+    recs = [
+        {
+            "shape": "Angle",
+            "fold": k,
+            "set": "single",
+            "method": method,
+            "nse": float(v),
+            "train_nse": float(v) / 2,
+            "pos_rmse_mm": 5.0,
+            "spectral_radius": 0.99,
+            "n_test_samples": 50,
+            "seed": k,
+            "epochs": 5,
+            "batch": 0,
+            "batch_size": 7,
+            "train_seconds": 0.1,
+            "final_loss": 0.1,
+        }
+        for k, v in enumerate(nse)
+    ]
     (folder / "results.json").write_text(json.dumps(recs))
 
 

@@ -11,10 +11,15 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.viz.columns import (scalars_column, seconds_to_ns, strips_column, time_indexes,
-                                         transform_columns)
-from arm_imitation.viz.geometry import (archetype, capsule_start, quat_rotate, read_geometry,
-                                          static_archetypes, wxyz_to_xyzw)
+from arm_imitation.viz.columns import scalars_column, seconds_to_ns, strips_column, time_indexes, transform_columns
+from arm_imitation.viz.geometry import (
+    archetype,
+    capsule_start,
+    quat_rotate,
+    read_geometry,
+    static_archetypes,
+    wxyz_to_xyzw,
+)
 from arm_imitation.viz.scores import any_values, scores_markdown
 
 # Every primitive kind, off-centre and rotated, on a hinged and a welded body, plus a skipped plane.
@@ -66,8 +71,7 @@ def test_every_primitive_lands_on_mujocos_world_pose(zoo):
     """body world pose o primitive body-frame pose == MuJoCo's geom_xpos / geom_xmat."""
     model, data, geometry = zoo
     assert geometry.skipped == ["floor (plane)"]
-    assert sorted(p.kind for p in geometry.primitives) == ["boxes", "capsules", "cylinders", "ellipsoids",
-                                                           "ellipsoids"]
+    assert sorted(p.kind for p in geometry.primitives) == ["boxes", "capsules", "cylinders", "ellipsoids", "ellipsoids"]
     assert set(geometry.welded) == {1}  # "fixed" has no DOF; "swing" hinges
     assert geometry.up == "z"  # default gravity (0, 0, -9.81)
     np.testing.assert_allclose(geometry.welded[1][0], data.xpos[1], atol=1e-12)
@@ -90,8 +94,9 @@ def test_archetypes_carry_mujoco_sizes(zoo):
     _, _, geometry = zoo
     arch = dict(static_archetypes(geometry, list(geometry.body_names)))
     assert set(arch) == {"fixed/boxes", "swing/ellipsoids", "swing/cylinders", "swing/capsules"}
-    np.testing.assert_allclose(arch["fixed/boxes"].half_sizes.as_arrow_array().to_pylist(), [[0.1, 0.2, 0.3]],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        arch["fixed/boxes"].half_sizes.as_arrow_array().to_pylist(), [[0.1, 0.2, 0.3]], rtol=1e-6
+    )
     halves = np.array(arch["swing/ellipsoids"].half_sizes.as_arrow_array().to_pylist())
     np.testing.assert_allclose(sorted(map(tuple, halves)), [(0.07, 0.07, 0.07), (0.1, 0.05, 0.03)], rtol=1e-6)
     cyl = arch["swing/cylinders"]
@@ -110,9 +115,11 @@ def test_fast_columns_equal_rerun_builders():
     for ours, theirs in zip(transform_columns(tr, quat), rr.Transform3D.columns(translation=tr, quaternion=quat)):
         assert ours.component_descriptor() == theirs.component_descriptor()
         assert ours.as_arrow_array().equals(theirs.as_arrow_array())
-    for ours, theirs in ((scalars_column(vals), rr.Scalars.columns(scalars=vals)),
-                         (scalars_column(vals[:, 0]), rr.Scalars.columns(scalars=vals[:, 0])),
-                         (strips_column(strips), rr.LineStrips3D.columns(strips=strips))):
+    for ours, theirs in (
+        (scalars_column(vals), rr.Scalars.columns(scalars=vals)),
+        (scalars_column(vals[:, 0]), rr.Scalars.columns(scalars=vals[:, 0])),
+        (strips_column(strips), rr.LineStrips3D.columns(strips=strips)),
+    ):
         assert ours.as_arrow_array().equals(list(theirs)[0].as_arrow_array())
     steps, t = np.arange(k), np.arange(k) * 0.01
     ours = time_indexes(steps, t)
@@ -129,14 +136,26 @@ def test_seconds_round_to_the_nearest_nanosecond():
 
 
 def test_score_table_and_values():
-    rows = [("nominal/demo_0", {"name": "nominal/demo_0", "nse_task": np.float64(0.123456), "converged": True,
-                                "steps": np.int64(7), "curve": [1, 2]}),
-            ("nominal/demo_1", {"nse_task": 0.5, "converged": False, "extra": "x"})]
+    rows = [
+        (
+            "nominal/demo_0",
+            {
+                "name": "nominal/demo_0",
+                "nse_task": np.float64(0.123456),
+                "converged": True,
+                "steps": np.int64(7),
+                "curve": [1, 2],
+            },
+        ),
+        ("nominal/demo_1", {"nse_task": 0.5, "converged": False, "extra": "x"}),
+    ]
     table = scores_markdown("m2", rows).splitlines()
     assert table[2] == "| rollout | nse_task | converged | steps | extra |"
     assert table[4] == "| nominal/demo_0 | 0.1235 | True | 7 |  |"
     assert table[5] == "| nominal/demo_1 | 0.5 | False |  | x |"
-    batches = {b.component_descriptor().component: b.as_arrow_array().to_pylist()
-               for b in any_values(rows[0][1]).as_component_batches()}
+    batches = {
+        b.component_descriptor().component: b.as_arrow_array().to_pylist()
+        for b in any_values(rows[0][1]).as_component_batches()
+    }
     assert batches["nse_task"] == [0.123456] and batches["converged"] == [True]
     assert json.loads(batches["curve"][0]) == [1, 2]

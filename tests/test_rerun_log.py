@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
+from rerun_fixtures import blueprint_queries, default_scores, drive, read_rrd, simulate_batch, static, temporal
 from scipy.spatial.transform import Rotation
 
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.viz.layout import TORQUE_SERIES, rollout_root
 from arm_imitation.viz.observer import RerunConfig, RerunObserver
-from rerun_fixtures import blueprint_queries, default_scores, drive, read_rrd, simulate_batch, static, temporal
 
 
 @pytest.fixture(scope="module")
@@ -103,10 +103,12 @@ def test_trace_demo_goal_and_final_path(batch, recording):
         steps, _, path = temporal(ents[f"{root}/ee_path"], "LineStrips3D:strips")
         assert list(steps) == [batch.steps[-1].step]
         np.testing.assert_allclose(path[0, 0, :, :2], ee[:, b], atol=1e-6)
-        np.testing.assert_allclose(np.array(static(ents[f"{root}/demo"], "LineStrips3D:strips")[0])[:, :2],
-                                   batch.info.demo_ee, atol=1e-6)
-        np.testing.assert_allclose(static(ents[f"{root}/goal"], "Points3D:positions")[0][:2],
-                                   batch.info.goal_xy, atol=1e-6)
+        np.testing.assert_allclose(
+            np.array(static(ents[f"{root}/demo"], "LineStrips3D:strips")[0])[:, :2], batch.info.demo_ee, atol=1e-6
+        )
+        np.testing.assert_allclose(
+            static(ents[f"{root}/goal"], "Points3D:positions")[0][:2], batch.info.goal_xy, atol=1e-6
+        )
     assert len(trace_colors) == len(batch.info.names)  # ...and a different one for each
 
 
@@ -169,8 +171,7 @@ def test_bad_input_is_rejected_and_loses_nothing(batch, tmp_path):
         obs.on_step(step)
     obs.on_end(default_scores(batch))
     obs.close()
-    _, _, tau = temporal(read_rrd(path)[f"{rollout_root('pd', batch.info.names[0])}/torque"],
-                         "Scalars:scalars")
+    _, _, tau = temporal(read_rrd(path)[f"{rollout_root('pd', batch.info.names[0])}/torque"], "Scalars:scalars")
     assert len(tau) == len(batch.steps)
 
 
@@ -230,8 +231,11 @@ def test_dead_rollout_stops_logging_at_its_failure(tmp_path):
         drive(obs, type(sim)(info=sim.info, steps=steps, arm=sim.arm, geom_world=sim.geom_world))
     ents = read_rrd(path)
     alive, dead = (rollout_root("pd", n) for n in sim.info.names[:2])
-    for leaf, comp in (("joints/q", "Scalars:scalars"), ("arm/forearm", "Transform3D:translation"),
-                       ("ee_trace", "LineStrips3D:strips")):
+    for leaf, comp in (
+        ("joints/q", "Scalars:scalars"),
+        ("arm/forearm", "Transform3D:translation"),
+        ("ee_trace", "LineStrips3D:strips"),
+    ):
         assert len(temporal(ents[f"{alive}/{leaf}"], comp)[0]) == len(sim.steps)
         assert list(temporal(ents[f"{dead}/{leaf}"], comp)[0]) == list(range(1, dead_from))
     _, _, path_pts = temporal(ents[f"{dead}/ee_path"], "LineStrips3D:strips")

@@ -16,28 +16,31 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun_cli
+from rerun_fixtures import drive, free_port, read_rrd, simulate_batch, temporal
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.viz.layout import rollout_root
 from arm_imitation.viz.observer import RerunConfig, RerunObserver, ViewerUnavailableWarning
 from arm_imitation.viz.sinks import parse_grpc_url, port_listening
-from rerun_fixtures import drive, free_port, read_rrd, simulate_batch, temporal
 
 # The CLI binary itself, not the .venv/bin/rerun Python wrapper (which would be the PID we signal).
 RERUN_EXE = str(Path(rerun_cli.__file__).parent / "rerun")
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"mode": "stream"}, r"\['save', 'connect', 'serve'\]"),
-    ({"path": "out.mcap"}, "must end in '.rrd'"),
-    ({"mode": "connect", "url": "http://localhost:9876"}, "rerun\\+http"),
-    ({"mode": "connect", "url": "rerun+http://localhost:9876/other"}, "/proxy"),
-    ({"chunk_steps": 0}, "chunk_steps"),
-    ({"log_every": 1.5}, "log_every"),
-    ({"probe_timeout": "fast"}, "probe_timeout"),
-    ({"serve_port": 70000}, "serve_port"),
-    ({"application_id": ""}, "application_id"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"mode": "stream"}, r"\['save', 'connect', 'serve'\]"),
+        ({"path": "out.mcap"}, "must end in '.rrd'"),
+        ({"mode": "connect", "url": "http://localhost:9876"}, "rerun\\+http"),
+        ({"mode": "connect", "url": "rerun+http://localhost:9876/other"}, "/proxy"),
+        ({"chunk_steps": 0}, "chunk_steps"),
+        ({"log_every": 1.5}, "log_every"),
+        ({"probe_timeout": "fast"}, "probe_timeout"),
+        ({"serve_port": 70000}, "serve_port"),
+        ({"application_id": ""}, "application_id"),
+    ],
+)
 def test_config_validation_names_the_field(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         RerunConfig(**kwargs)
@@ -82,8 +85,12 @@ def test_serve_mode_hands_the_whole_recording_to_a_late_viewer(tmp_path):
 
 def _receiver(args: list[str]) -> subprocess.Popen:
     """The Rerun CLI (no viewer window with --save) on a free local port of its own."""
-    return subprocess.Popen([RERUN_EXE, "--bind", "127.0.0.1", "--port", str(free_port()), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [RERUN_EXE, "--bind", "127.0.0.1", "--port", str(free_port()), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def _wait_listening(port: int, proc, timeout: float = 10.0) -> None:
@@ -122,8 +129,12 @@ def _wait_received(path: Path, entity: str, rows: int, timeout: float = 10.0) ->
 def test_streams_to_a_headless_receiver(tmp_path):
     """`rerun --port P --save F` is a headless gRPC server that writes what it receives."""
     port, received, local = free_port(), tmp_path / "received.rrd", tmp_path / "local.rrd"
-    proc = subprocess.Popen([RERUN_EXE, "--bind", "127.0.0.1", "--port", str(port), "--save", str(received)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # our port: we connect
+    proc = subprocess.Popen(
+        [RERUN_EXE, "--bind", "127.0.0.1", "--port", str(port), "--save", str(received)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )  # our port: we connect
     try:
         _wait_listening(port, proc)
         small = simulate_batch(15)

@@ -5,12 +5,11 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-
 from rollout_fixtures import ReplayPolicy, RowwisePolicy, demo_dir, heldout_record, m2_run, table_plant
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
 from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
+from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
 from arm_imitation.sim.plant import JointPD, plant_from_demo
 
 
@@ -49,8 +48,12 @@ def test_replaying_recorded_torques_reproduces_every_demo_bitwise():
 
     for rec in read_demo_dir(demo_dir())[:4]:  # demo 0: clean, goal0, noise0, perturb0
         plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
-        res = simulate(plant, ReplayPolicy(rec.tau), _batch(rec.q[0], rec.qd[0], len(rec.q)),
-                       EngineConfig(threads=1, lyapunov=False))
+        res = simulate(
+            plant,
+            ReplayPolicy(rec.tau),
+            _batch(rec.q[0], rec.qd[0], len(rec.q)),
+            EngineConfig(threads=1, lyapunov=False),
+        )
         np.testing.assert_array_equal(res.q[0], rec.q)
         np.testing.assert_array_equal(res.qd[0], rec.qd)
         np.testing.assert_array_equal(res.tau[0], rec.tau)
@@ -75,8 +78,9 @@ def test_engine_equals_plain_mjdata_loop_with_real_policy(vertical):
     mujoco.mj_forward(m, d)
     for k in range(30):
         np.testing.assert_array_equal(res.q[0, k], d.qpos)
-        tau = np.clip(policy.act(d.qpos[None].copy(), d.qvel[None].copy())[0], -plant.torque_limits,
-                      plant.torque_limits)
+        tau = np.clip(
+            policy.act(d.qpos[None].copy(), d.qvel[None].copy())[0], -plant.torque_limits, plant.torque_limits
+        )
         np.testing.assert_array_equal(res.tau[0, k], tau)
         d.ctrl[:] = tau
         mujoco.mj_step(m, d, nstep=plant.substeps)
@@ -128,8 +132,9 @@ def test_failures_are_flagged_not_raised(tmp_path, monkeypatch):
             tau[np.abs(q[:, 0] - self.q_goal[0]) > 0.08] = np.nan
             return tau
 
-    res = simulate(plant, NaNForLargeError(plant.q_goal, 2.0, 0.3), _batch(q0[[0, 2]], n_steps=5),
-                   EngineConfig(threads=1))
+    res = simulate(
+        plant, NaNForLargeError(plant.q_goal, 2.0, 0.3), _batch(q0[[0, 2]], n_steps=5), EngineConfig(threads=1)
+    )
     assert list(res.failed) == [True, False] and "non-finite" in res.fail_reason[0] and res.fail_step[0] == 1
 
 
@@ -164,8 +169,14 @@ def test_observer_protocol_order_and_contents():
     pd = JointPD(plant.q_goal, kp=2.0, kd=0.3)
     q0 = np.array([plant.q_goal + 0.1, plant.q_goal - 0.2])
     obs = Recorder()
-    res = simulate(plant, pd, _batch(q0, n_steps=8, label="pd"), EngineConfig(threads=1), [obs],
-                   scorer=lambda r: [{"final": float(r.q[i, -1, 0])} for i in range(2)])
+    res = simulate(
+        plant,
+        pd,
+        _batch(q0, n_steps=8, label="pd"),
+        EngineConfig(threads=1),
+        [obs],
+        scorer=lambda r: [{"final": float(r.q[i, -1, 0])} for i in range(2)],
+    )
     assert obs.info.names == ("r/0", "r/1") and obs.info.policy_label == "pd" and obs.info.model_xml == plant.xml
     assert [s.step for s in obs.steps] == list(range(8))
     for k, s in enumerate(obs.steps):
@@ -190,8 +201,11 @@ def test_batch_validation():
     from arm_imitation.sim.engine import Push
 
     with pytest.raises(ConfigError, match="valid bodies"):
-        simulate(plant, JointPD(plant.q_goal, 0, 0),
-                 _batch(plant.q_goal, n_steps=3, pushes=(Push("hand", 0, 1, (1.0, 0.0, 0.0)),)))
+        simulate(
+            plant,
+            JointPD(plant.q_goal, 0, 0),
+            _batch(plant.q_goal, n_steps=3, pushes=(Push("hand", 0, 1, (1.0, 0.0, 0.0)),)),
+        )
 
 
 def test_substeps_and_dataclass_replace_keep_semantics():

@@ -9,22 +9,51 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from rerun_fixtures import read_rrd, temporal
 from rollout_fixtures import bc_run, demo_dir, m2_run
 
 from arm_imitation.cli.rollout_policy import build_parser, main, scenario_list
 
-REQUIRED = {"nse_state", "nse_task", "path_rms_mm", "dtw_mm", "final_dist_mm", "converged", "diverged",
-            "max_torque_ratio", "wall_time_s", "sim_failed", "name", "scenario", "label", "demo"}
+REQUIRED = {
+    "nse_state",
+    "nse_task",
+    "path_rms_mm",
+    "dtw_mm",
+    "final_dist_mm",
+    "converged",
+    "diverged",
+    "max_torque_ratio",
+    "wall_time_s",
+    "sim_failed",
+    "name",
+    "scenario",
+    "label",
+    "demo",
+}
 
 
 def test_cli_subprocess_m2_vs_bc(tmp_path):
     out = tmp_path / "eval"
     env = dict(os.environ, MUJOCO_GL="egl", RERUN_TELEMETRY_ENABLED="false")
-    cmd = [sys.executable, "-m", "arm_imitation.cli.rollout_policy", str(m2_run()), str(bc_run()),
-           "--demos", str(demo_dir().parent), "--out", str(out), "--n-perturbed", "2", "--n-pushes", "2",
-           "--extra-time", "0.5", "--threads", "2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "arm_imitation.cli.rollout_policy",
+        str(m2_run()),
+        str(bc_run()),
+        "--demos",
+        str(demo_dir().parent),
+        "--out",
+        str(out),
+        "--n-perturbed",
+        "2",
+        "--n-pushes",
+        "2",
+        "--extra-time",
+        "0.5",
+        "--threads",
+        "2",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "m2-coupling" in proc.stdout and "bc" in proc.stdout and "rerun " in proc.stdout

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from arm_imitation.paper import scalability as sc
 from arm_imitation.errors import ConfigError
+from arm_imitation.paper import scalability as sc
 
 
 def test_system_is_the_stated_tridiagonal_matrix():

@@ -5,14 +5,20 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-
 from rollout_fixtures import RowwisePolicy, heldout_record, table_plant
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.eval.scenarios import (
+    SCENARIOS,
+    ScenarioConfig,
+    build_batch,
+    demo_case,
+    mismatch_models,
+    perturbed_starts,
+    push_schedule,
+)
 from arm_imitation.sim.engine import EngineConfig, Push, RolloutBatch, simulate
 from arm_imitation.sim.plant import JointPD, plant_from_demo, scaled_model
-from arm_imitation.eval.scenarios import (SCENARIOS, ScenarioConfig, build_batch, demo_case, mismatch_models,
-                                     perturbed_starts, push_schedule)
 
 
 @pytest.fixture(scope="module")
@@ -100,8 +106,7 @@ def test_push_applied_exactly_as_specified():
     pd = JointPD(plant.q_goal, kp=4.0, kd=0.5)
     q0 = plant.q_goal + np.array([0.1, -0.1])
     push = Push("forearm", 5, 2, (3.0, -4.0, 0.0))
-    batch = RolloutBatch(("a", "b"), ("x", "x"), np.array([q0, q0]), np.zeros((2, 2)), n_steps=15,
-                         pushes=(None, push))
+    batch = RolloutBatch(("a", "b"), ("x", "x"), np.array([q0, q0]), np.zeros((2, 2)), n_steps=15, pushes=(None, push))
     res = simulate(plant, pd, batch, EngineConfig(threads=1, lyapunov=False))
     np.testing.assert_array_equal(res.q[0, :6], res.q[1, :6])  # sample 6 is the first after the push began
     assert np.abs(res.q[0, 7] - res.q[1, 7]).max() > 1e-4
@@ -111,8 +116,9 @@ def test_push_applied_exactly_as_specified():
     body = m.body("forearm").id
     for k in range(14):
         assert np.array_equal(d.qpos, res.q[1, k])
-        d.ctrl[:] = np.clip(pd.act(d.qpos[None].copy(), d.qvel[None].copy())[0], -plant.torque_limits,
-                            plant.torque_limits)
+        d.ctrl[:] = np.clip(
+            pd.act(d.qpos[None].copy(), d.qvel[None].copy())[0], -plant.torque_limits, plant.torque_limits
+        )
         d.xfrc_applied[:] = 0.0
         if 5 <= k < 7:
             d.xfrc_applied[body, :3] = push.force
@@ -133,9 +139,16 @@ def test_lockstep_with_real_policy_all_scenarios_bitwise(plant_case):
     res = simulate(plant, policy, short, EngineConfig(threads=2))
     for i in (1, 4, 7):  # a perturbed start, a push, a mismatch arm
         idx = short.model_index[i]
-        one = dataclasses.replace(short, names=short.names[i:i + 1], scenario=short.scenario[i:i + 1],
-                                  q0=short.q0[i:i + 1], qd0=short.qd0[i:i + 1], pushes=short.pushes[i:i + 1],
-                                  model_index=np.array([idx]), meta=None)
+        one = dataclasses.replace(
+            short,
+            names=short.names[i : i + 1],
+            scenario=short.scenario[i : i + 1],
+            q0=short.q0[i : i + 1],
+            qd0=short.qd0[i : i + 1],
+            pushes=short.pushes[i : i + 1],
+            model_index=np.array([idx]),
+            meta=None,
+        )
         alone = simulate(plant, policy, one, EngineConfig(threads=1))
         np.testing.assert_array_equal(alone.q[0], res.q[i])
         np.testing.assert_array_equal(alone.tau[0], res.tau[i])

@@ -6,8 +6,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_imitation.errors import ConfigError, DataShapeError
-from arm_imitation.eval.scoring import (Criteria, ScoreInput, aggregate, bootstrap_median_ci, converged, dtw_distance,
-                                   dtw_per_sample_mm, lyapunov_scores, nse, path_rms_mm, score, task_state)
+from arm_imitation.eval.scoring import (
+    Criteria,
+    ScoreInput,
+    aggregate,
+    bootstrap_median_ci,
+    converged,
+    dtw_distance,
+    dtw_per_sample_mm,
+    lyapunov_scores,
+    nse,
+    path_rms_mm,
+    score,
+    task_state,
+)
 
 
 def brute_dtw(a: np.ndarray, b: np.ndarray) -> float:
@@ -102,8 +114,18 @@ def _input(ee, ee_ref, goal, **kw):
     vel_ref = np.gradient(ee_ref, 0.05, axis=0)
     x = np.concatenate([ee - goal, vel], axis=1)
     x_ref = np.concatenate([ee_ref - goal, vel_ref], axis=1)
-    base = dict(x=x, x_ref=x_ref, ee=ee, ee_vel=vel, ee_ref=ee_ref, ee_vel_ref=vel_ref, goal_xy=np.asarray(goal),
-                tau_cmd=np.tile([4.0, -3.3], (T, 1)), torque_limits=np.array([8.0, 3.0]), dt=0.05)
+    base = dict(
+        x=x,
+        x_ref=x_ref,
+        ee=ee,
+        ee_vel=vel,
+        ee_ref=ee_ref,
+        ee_vel_ref=vel_ref,
+        goal_xy=np.asarray(goal),
+        tau_cmd=np.tile([4.0, -3.3], (T, 1)),
+        torque_limits=np.array([8.0, 3.0]),
+        dt=0.05,
+    )
     base.update(kw)
     return ScoreInput(**base)
 
@@ -136,9 +158,11 @@ def test_bootstrap_ci_properties():
 
 
 def test_aggregate_counts_and_failures_rank_worst():
-    recs = [{"converged": True, "diverged": False, "sim_failed": False, "nse_task": 0.1, "nse_state": 0.2},
-            {"converged": False, "diverged": True, "sim_failed": True, "nse_task": None, "nse_state": None},
-            {"converged": True, "diverged": False, "sim_failed": False, "nse_task": 0.3, "nse_state": 0.4}]
+    recs = [
+        {"converged": True, "diverged": False, "sim_failed": False, "nse_task": 0.1, "nse_state": 0.2},
+        {"converged": False, "diverged": True, "sim_failed": True, "nse_task": None, "nse_state": None},
+        {"converged": True, "diverged": False, "sim_failed": False, "nse_task": 0.3, "nse_state": 0.4},
+    ]
     agg = aggregate(recs)
     assert (agg["n"], agg["converged"], agg["diverged"], agg["sim_failed"]) == (3, 2, 1, 1)
     assert agg["nse_task_median"] == 0.3  # the failure counts as +inf, so the median is the larger value

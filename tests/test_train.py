@@ -12,12 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from arm_imitation.learn.checkpoint import RESUME_FILE, WEIGHTS_FILE
-from arm_imitation.errors import CheckpointError, ConfigError
-from arm_imitation.cli.train_policy import EXIT_INTERRUPTED, main, train
-
 from train_fixtures import SHAPE, tiny_demos, tiny_settings, trained_run
+
+from arm_imitation.cli.train_policy import EXIT_INTERRUPTED, main, train
+from arm_imitation.errors import CheckpointError, ConfigError
+from arm_imitation.learn.checkpoint import RESUME_FILE, WEIGHTS_FILE
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -95,8 +94,26 @@ def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
 def test_cli_smoke_and_errors(tmp_path, capsys):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     out = tmp_path / "cli"
-    cmd = [sys.executable, "-m", "arm_imitation.cli.train_policy", "--demos", str(tiny_demos()), "--shape", SHAPE,
-           "--method", "m2", "--alpha", "linear", "--n-z", "6", "--max-iters", "5", "--no-progress", "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "arm_imitation.cli.train_policy",
+        "--demos",
+        str(tiny_demos()),
+        "--shape",
+        SHAPE,
+        "--method",
+        "m2",
+        "--alpha",
+        "linear",
+        "--n-z",
+        "6",
+        "--max-iters",
+        "5",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "held-out torque RMSE" in res.stdout

@@ -65,8 +65,9 @@ def test_bad_map(kwargs):
         WorkspaceMap(**kwargs)
 
 
-@pytest.mark.parametrize("kwargs", [{"singularity_margin": -0.1}, {"singularity_margin": 2.0},
-                                    {"joint_ranges": ((1.0, -1.0), (0.0, 1.0))}])
+@pytest.mark.parametrize(
+    "kwargs", [{"singularity_margin": -0.1}, {"singularity_margin": 2.0}, {"joint_ranges": ((1.0, -1.0), (0.0, 1.0))}]
+)
 def test_bad_limits(kwargs):
     with pytest.raises(ConfigError):
         ReachabilityLimits(**kwargs)

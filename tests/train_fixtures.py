@@ -31,8 +31,16 @@ def tiny_settings(out: Path, **kw):
     """Fast TrainSettings on the tiny demos (small lifted space, a few dozen iterations)."""
     from arm_imitation.learn.config import TrainSettings
 
-    base = dict(demo_dir=tiny_demos() / SHAPE, out=Path(out), n_z=8, max_iters=30, patience=0, progress=False,
-                lr=3e-3, warmup=20)
+    base = dict(
+        demo_dir=tiny_demos() / SHAPE,
+        out=Path(out),
+        n_z=8,
+        max_iters=30,
+        patience=0,
+        progress=False,
+        lr=3e-3,
+        warmup=20,
+    )
     base.update(kw)
     return TrainSettings(**base)
 

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation.data.demo import ARRAY_FIELDS, REQUIRED_METADATA_KEYS, DemoRecord, time_grid
-from arm_imitation.data.writer import encode_topics, read_demo, write_demo
 from arm_imitation.data.schema import JOINT_STATE, schema_text
+from arm_imitation.data.writer import encode_topics, read_demo, write_demo
 
 
 def _record(n_steps: int) -> DemoRecord:
@@ -45,9 +45,21 @@ def main() -> None:
 
     encode = serialize_dynamic(JOINT_STATE, schema_text(JOINT_STATE))[JOINT_STATE]
     head = {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}
-    generic = lambda i: [encode({"header": head, "name": ["shoulder", "elbow"], "position": record.q[k].tolist(),
-                                 "velocity": record.qd[k].tolist(), "effort": record.tau[k].tolist()})
-                         for k in range(args.steps)]
+
+    def generic(i):
+        return [
+            encode(
+                {
+                    "header": head,
+                    "name": ["shoulder", "elbow"],
+                    "position": record.q[k].tolist(),
+                    "velocity": record.qd[k].tolist(),
+                    "effort": record.tau[k].tolist(),
+                }
+            )
+            for k in range(args.steps)
+        ]
+
     with tempfile.TemporaryDirectory() as tmp:
         paths = [Path(tmp) / f"demo_{i}.mcap" for i in range(args.files)]
         w = _median_ms(lambda i: write_demo(paths[i], record), args.files)

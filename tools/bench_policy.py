@@ -1,16 +1,14 @@
 """Benchmark Policy.act (the deployment path) for batch sizes 1, 64 and 1024.
 
-    python tools/bench_policy.py RUN_DIR [RUN_DIR ...]
+python tools/bench_policy.py RUN_DIR [RUN_DIR ...]
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
 
 from arm_imitation.learn.deploy import load_policy  # noqa: E402
 
@@ -34,7 +32,7 @@ def main() -> int:
         parts = []
         for B in (1, 64, 1024):
             q, qd = q_goal + 0.1 * rng.normal(size=(B, 2)), rng.normal(size=(B, 2))
-            us = per_call_us(lambda: pol.act(q, qd), max(20, 20000 // B))
+            us = per_call_us(lambda pol=pol, q=q, qd=qd: pol.act(q, qd), max(20, 20000 // B))
             parts.append(f"B={B}: {us:.1f} µs/call ({us / B:.2f} µs/state)")
         print(f"{run} [{pol.method} {pol.config.get('alpha') or ''}]: " + "; ".join(parts))
     return 0

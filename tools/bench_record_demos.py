@@ -22,8 +22,20 @@ from pathlib import Path
 
 
 def _run(out: Path, workers: int, extra: list[str]) -> float:
-    cmd = [sys.executable, "-m", "arm_imitation.cli.record_demos", "--all", "--out", str(out), "--workers",
-           str(workers), "--no-progress", "--summary-json", str(out / "summary.json"), *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "arm_imitation.cli.record_demos",
+        "--all",
+        "--out",
+        str(out),
+        "--workers",
+        str(workers),
+        "--no-progress",
+        "--summary-json",
+        str(out / "summary.json"),
+        *extra,
+    ]
     load = os.getloadavg()[0]
     start = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -32,9 +44,11 @@ def _run(out: Path, workers: int, extra: list[str]) -> float:
         sys.exit(f"record-demos failed ({proc.returncode}):\n{proc.stderr}")
     print(proc.stdout)
     usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    print(f"CPU time of the command and its workers: {usage.ru_utime + usage.ru_stime:.1f} s "
-          f"(user {usage.ru_utime:.1f}, sys {usage.ru_stime:.1f}); 1-min load average before start "
-          f"{load:.2f} on {os.cpu_count()} CPUs (other processes slow the wall time)")
+    print(
+        f"CPU time of the command and its workers: {usage.ru_utime + usage.ru_stime:.1f} s "
+        f"(user {usage.ru_utime:.1f}, sys {usage.ru_stime:.1f}); 1-min load average before start "
+        f"{load:.2f} on {os.cpu_count()} CPUs (other processes slow the wall time)"
+    )
     return wall
 
 
@@ -50,11 +64,15 @@ def _report(out: Path, wall: float, workers: int) -> bool:
     max_err = max(e["max_error"] for e in clean)
     files = sorted(out.glob("*/*.mcap"))
     sample = [read_demo(p) for p in files[:: max(1, len(files) // 20)]]
-    print(f"record-demos --all, {workers} workers: wall {wall:.1f} s (command {summary['wall_time_s']:.1f} s "
-          f"after imports), {len(files)} files, {sum(p.stat().st_size for p in files) / 2**20:.1f} MiB")
-    print(f"worst clean tracking: {worst['shape']} demo {worst['demo_index']}: RMS "
-          f"{1e3 * worst['rms_error']:.3f} mm; worst peak {1e3 * max_err:.3f} mm; "
-          f"worst final (non-noise) {1e3 * final:.4f} mm")
+    print(
+        f"record-demos --all, {workers} workers: wall {wall:.1f} s (command {summary['wall_time_s']:.1f} s "
+        f"after imports), {len(files)} files, {sum(p.stat().st_size for p in files) / 2**20:.1f} MiB"
+    )
+    print(
+        f"worst clean tracking: {worst['shape']} demo {worst['demo_index']}: RMS "
+        f"{1e3 * worst['rms_error']:.3f} mm; worst peak {1e3 * max_err:.3f} mm; "
+        f"worst final (non-noise) {1e3 * final:.4f} mm"
+    )
     print(f"max |expert torque| / limit {peak:.3f}; saturated steps {sat}; read back {len(sample)} files OK")
     ok = wall < 60 and 1e3 * worst["rms_error"] < 1 and 1e3 * final < 1 and peak < 1 and sat == 0
     print("ACCEPTANCE", "PASS" if ok else "FAIL")

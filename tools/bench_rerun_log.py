@@ -46,6 +46,7 @@ class _Timed:
                 return hook(*args)
             finally:
                 self.per_hook[name] = self.per_hook.get(name, 0.0) + time.perf_counter() - start
+
         return timed
 
 
@@ -55,9 +56,15 @@ def run(arm: Arm, n_batch: int, n_steps: int, observer: _Timed | None) -> tuple[
     datas = [arm.new_data(GOAL_Q + rng.uniform(-0.5, 0.5, 2)) for _ in range(n_batch)]
     limits, period = arm.torque_limits, 0.05
     substeps = int(round(period / arm.model.opt.timestep))
-    info = RolloutBatchInfo(names=tuple(f"perturbed/{i:03d}" for i in range(n_batch)), model_xml=arm.xml,
-                            control_period=period, goal_xy=arm.config.kinematics().fk(GOAL_Q),
-                            demo_ee=np.zeros((0, 2)), torque_limits=limits, policy_label="pd")
+    info = RolloutBatchInfo(
+        names=tuple(f"perturbed/{i:03d}" for i in range(n_batch)),
+        model_xml=arm.xml,
+        control_period=period,
+        goal_xy=arm.config.kinematics().fk(GOAL_Q),
+        demo_ee=np.zeros((0, 2)),
+        torque_limits=limits,
+        policy_label="pd",
+    )
     start, cpu = time.perf_counter(), time.process_time()
     if observer is not None:
         observer.on_start(info)
@@ -70,10 +77,19 @@ def run(arm: Arm, n_batch: int, n_steps: int, observer: _Timed | None) -> tuple[
                 mujoco.mj_step(arm.model, d)
         if observer is not None:
             q = np.array([d.qpos for d in datas])
-            observer.on_step(RolloutStep(
-                step=k + 1, t=(k + 1) * period, q=q, qd=np.array([d.qvel for d in datas]), tau=tau,
-                ee=np.array([d.site_xpos[0, :2] for d in datas]), xpos=np.array([d.xpos for d in datas]),
-                xquat=np.array([d.xquat for d in datas]), lyapunov=((q - GOAL_Q) ** 2).sum(1)))
+            observer.on_step(
+                RolloutStep(
+                    step=k + 1,
+                    t=(k + 1) * period,
+                    q=q,
+                    qd=np.array([d.qvel for d in datas]),
+                    tau=tau,
+                    ee=np.array([d.site_xpos[0, :2] for d in datas]),
+                    xpos=np.array([d.xpos for d in datas]),
+                    xquat=np.array([d.xquat for d in datas]),
+                    lyapunov=((q - GOAL_Q) ** 2).sum(1),
+                )
+            )
     if observer is not None:
         observer.on_end([{"name": n, "final_distance_mm": 0.0} for n in info.names])
         observer.close()
@@ -100,16 +116,22 @@ def main() -> None:
     med = statistics.median
     (p_wall, p_cpu), (w_wall, w_cpu) = [(med(r[0] for r in rs), med(r[1] for r in rs)) for rs in (plain, logged)]
     rollout_steps = args.steps * args.batch
-    print(f"B={args.batch} rollouts x T={args.steps} control steps (25 physics steps each), "
-          f"chunk_steps={args.chunk_steps}, median of {args.repeats}, .rrd {med(sizes) / 1e6:.2f} MB")
+    print(
+        f"B={args.batch} rollouts x T={args.steps} control steps (25 physics steps each), "
+        f"chunk_steps={args.chunk_steps}, median of {args.repeats}, .rrd {med(sizes) / 1e6:.2f} MB"
+    )
     print(f"  simulation only      : wall {p_wall:.3f} s, process CPU {p_cpu:.3f} s")
     print(f"  simulation + observer: wall {w_wall:.3f} s, process CPU {w_cpu:.3f} s")
     in_hooks = med(sum(h.values()) for h in hooks)
     split = ", ".join(f"{k} {med(h[k] for h in hooks):.3f}" for k in hooks[0])
-    print(f"  wall time inside observer hooks: {in_hooks:.3f} s ({split}) = {100 * in_hooks / p_wall:.1f} % "
-          f"of the simulation wall time, {1e6 * in_hooks / rollout_steps:.1f} us per rollout-step")
-    print(f"  extra process CPU (hooks + Rerun encoder/writer threads): {w_cpu - p_cpu:.3f} s = "
-          f"{100 * (w_cpu - p_cpu) / p_cpu:.1f} %, {1e6 * (w_cpu - p_cpu) / rollout_steps:.1f} us per rollout-step")
+    print(
+        f"  wall time inside observer hooks: {in_hooks:.3f} s ({split}) = {100 * in_hooks / p_wall:.1f} % "
+        f"of the simulation wall time, {1e6 * in_hooks / rollout_steps:.1f} us per rollout-step"
+    )
+    print(
+        f"  extra process CPU (hooks + Rerun encoder/writer threads): {w_cpu - p_cpu:.3f} s = "
+        f"{100 * (w_cpu - p_cpu) / p_cpu:.1f} %, {1e6 * (w_cpu - p_cpu) / rollout_steps:.1f} us per rollout-step"
+    )
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ number of threads. The closed loop is rollout.simulate: B lock-step rollouts fro
 the trained policy evaluated once per control step for the whole batch (plus z^T P z for M2), ZOH
 torques over ``substeps`` physics steps. The ceiling replays the closed loop's own applied torques
 open loop with ``mujoco.rollout.rollout`` in one call, so both do exactly the same physics (the
-final states agree bitwise); zero-torque open loop (the arm falls onto its joint limits) is also shown. Each figure is the best of ``--repeat`` runs.
+final states agree bitwise); zero-torque open loop (the arm falls onto its joint limits) is also
+shown. Each figure is the best of ``--repeat`` runs.
 
     .venv/bin/python tools/bench_rollout.py [--run RUN_DIR --demos DIR] [--batch 1024]
         [--steps 80] [--threads 2] [--repeat 3] [--json PATH]
@@ -28,17 +29,17 @@ from mujoco import rollout as mj_rollout
 
 from arm_imitation.atomic import atomic_write_json
 from arm_imitation.data.writer import read_demo
+from arm_imitation.eval.scenarios import ScenarioConfig, demo_case, perturbed_starts
 from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
 from arm_imitation.sim.plant import plant_from_demo
-from arm_imitation.eval.scenarios import ScenarioConfig, demo_case, perturbed_starts
 
 
 def make_run(tmp: Path, iters: int) -> tuple[Path, Path]:
     """Record Angle demos 0..2 (with excitation) and train a small M2 policy; (run dir, demo dir)."""
+    from arm_imitation.cli.train_policy import train
     from arm_imitation.data.augment import AugmentConfig
     from arm_imitation.data.recorder import DemoRecorder, RecordConfig
     from arm_imitation.learn.config import TrainSettings
-    from arm_imitation.cli.train_policy import train
 
     rec = DemoRecorder(RecordConfig(augment=AugmentConfig(n_noise=1, n_perturb=1, n_goal=1)))
     for k in range(3):
@@ -72,7 +73,7 @@ def open_loop(plant, q0, qd0, control: np.ndarray, threads: int):
     t0 = time.perf_counter()
     out, _ = mj_rollout.rollout(m, datas, state, control)
     wall = time.perf_counter() - t0
-    return wall, control.shape[0] * control.shape[1], out[:, -1, 1:1 + 2 * m.nq]
+    return wall, control.shape[0] * control.shape[1], out[:, -1, 1 : 1 + 2 * m.nq]
 
 
 def parse_args(argv):
@@ -105,8 +106,11 @@ def setup(args):
 
 def measure(args, plant, policy, q0, qd0) -> dict:
     """Best (wall, steps, extra) per variant over ``--repeat`` interleaved rounds (the machine is shared)."""
-    configs = {"closed_loop": EngineConfig(args.threads), "closed_loop_no_lyapunov":
-               EngineConfig(args.threads, lyapunov=False), "closed_loop_1_thread": EngineConfig(1)}
+    configs = {
+        "closed_loop": EngineConfig(args.threads),
+        "closed_loop_no_lyapunov": EngineConfig(args.threads, lyapunov=False),
+        "closed_loop_1_thread": EngineConfig(1),
+    }
     best: dict = {}
     keep = lambda name, r: best.__setitem__(name, min(best.get(name, r), r, key=lambda x: x[0]))  # noqa: E731
     for _ in range(args.repeat):
@@ -127,15 +131,26 @@ def main(argv=None) -> int:
     final = np.concatenate([res.q[:, -1], res.qd[:, -1]], axis=1)
     mismatch = float(np.max(np.abs(runs["open_loop_replay_ceiling"][2] - final)))
     ceiling = runs["open_loop_replay_ceiling"][1] / runs["open_loop_replay_ceiling"][0]
-    rows = {name: {"wall_s": r[0], "physics_steps": r[1], "steps_per_s": r[1] / r[0],
-                   "fraction_of_ceiling": r[1] / r[0] / ceiling} for name, r in runs.items()}
-    print(f"arm {plant.variant}, {plant.substeps} substeps per control period, batch {args.batch}, "
-          f"{args.steps} control periods, {args.threads} threads, policy {policy.method}; "
-          f"ceiling = mujoco.rollout replaying the closed loop's torques open loop "
-          f"(final-state difference {mismatch:.1e})")
+    rows = {
+        name: {
+            "wall_s": r[0],
+            "physics_steps": r[1],
+            "steps_per_s": r[1] / r[0],
+            "fraction_of_ceiling": r[1] / r[0] / ceiling,
+        }
+        for name, r in runs.items()
+    }
+    print(
+        f"arm {plant.variant}, {plant.substeps} substeps per control period, batch {args.batch}, "
+        f"{args.steps} control periods, {args.threads} threads, policy {policy.method}; "
+        f"ceiling = mujoco.rollout replaying the closed loop's torques open loop "
+        f"(final-state difference {mismatch:.1e})"
+    )
     for name, r in rows.items():
-        print(f"{name:26s} {r['steps_per_s']:12,.0f} physics steps/s  ({100 * r['fraction_of_ceiling']:5.1f} % "
-              f"of ceiling; {r['physics_steps']:,} steps in {r['wall_s']:.3f} s)")
+        print(
+            f"{name:26s} {r['steps_per_s']:12,.0f} physics steps/s  ({100 * r['fraction_of_ceiling']:5.1f} % "
+            f"of ceiling; {r['physics_steps']:,} steps in {r['wall_s']:.3f} s)"
+        )
     rows["replay_final_state_max_abs_diff"] = mismatch
     if args.json:
         atomic_write_json(args.json, {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows})

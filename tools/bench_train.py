@@ -14,9 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-
-from arm_imitation.learn.config import TrainSettings  # noqa: E402
 from arm_imitation.cli.train_policy import train  # noqa: E402
+from arm_imitation.learn.config import TrainSettings  # noqa: E402
 
 
 def record_default(shape: str) -> Path:
@@ -46,18 +45,32 @@ def main() -> int:
     args = p.parse_args()
     demos = args.demos or record_default("Angle")
     out = Path(tempfile.mkdtemp(prefix="bench_train_run_")) / "run"
-    s = TrainSettings(demo_dir=demos, out=out, threads=args.threads, max_iters=args.max_iters, decoder=args.decoder,
-                      alpha=args.alpha, method=args.method, lr=args.lr, progress=False)
+    s = TrainSettings(
+        demo_dir=demos,
+        out=out,
+        threads=args.threads,
+        max_iters=args.max_iters,
+        decoder=args.decoder,
+        alpha=args.alpha,
+        method=args.method,
+        lr=args.lr,
+        progress=False,
+    )
     code, m = train(s)
     hist, ms = m["loss_history"], m["ms_per_iter"]
     held = m["imitation"]["heldout"]["all"]
-    print(f"shape {demos.name}, {args.method} {args.alpha} decoder={args.decoder}, lr={args.lr}, "
-          f"threads={args.threads}")
-    print(f"status {m['status']}: {m['iterations']} iterations, {m['wall_time_s']:.1f} s training "
-          f"(+{m['setup_s']:.1f} s data/setup), {ms:.1f} ms/iteration wall; process CPU "
-          f"{m['cpu_time_s']:.1f} s = {m['cpu_ms_per_iter']:.1f} ms/iteration (all threads)")
-    print(f"final loss {hist[-1]['total']:.5g}; held-out torque RMSE {held['rmse_nm']:.4f} N·m; loss every 300 it: "
-          + ", ".join(f"{r['total']:.4g}" for r in hist[::30]))
+    print(
+        f"shape {demos.name}, {args.method} {args.alpha} decoder={args.decoder}, lr={args.lr}, threads={args.threads}"
+    )
+    print(
+        f"status {m['status']}: {m['iterations']} iterations, {m['wall_time_s']:.1f} s training "
+        f"(+{m['setup_s']:.1f} s data/setup), {ms:.1f} ms/iteration wall; process CPU "
+        f"{m['cpu_time_s']:.1f} s = {m['cpu_ms_per_iter']:.1f} ms/iteration (all threads)"
+    )
+    print(
+        f"final loss {hist[-1]['total']:.5g}; held-out torque RMSE {held['rmse_nm']:.4f} N·m; loss every 300 it: "
+        + ", ".join(f"{r['total']:.4g}" for r in hist[::30])
+    )
     for frac in (0.05, 0.01):
         it = first_within(hist, frac)
         print(f"loss within {frac:.0%} of final at iteration {it} (~{it * ms / 1e3:.1f} s)")

@@ -9,7 +9,6 @@ simulation, so a bad mapping writes nothing. Exit codes: 0 ok, 1 simulation/satu
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import os
 import sys
@@ -19,15 +18,15 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from arm_imitation.sim.arm import VARIANTS, ArmConfig
 from arm_imitation.atomic import atomic_write_json
 from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
+from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
+from arm_imitation.data.summary import format_table, summarize, worst_clean
 from arm_imitation.errors import ArmImitationError, ConfigError, SimulationError, TorqueSaturationError
+from arm_imitation.sim.arm import VARIANTS, ArmConfig
 from arm_imitation.sim.expert import ExpertConfig
 from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
-from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
 from arm_imitation.task.reference import ReferenceConfig
-from arm_imitation.data.summary import format_table, summarize, worst_clean
 from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
 
 
@@ -40,15 +39,22 @@ def _default_workers() -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """All options of `record-demos` (cli.py only delegates to :func:`main`)."""
-    p = argparse.ArgumentParser(prog="record-demos", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="record-demos",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--shape", action="append", metavar="NAME", help="LASA shape (repeatable)")
     which.add_argument("--all", action="store_true", help=f"all {len(SHAPES)} shapes")
     p.add_argument("--demo", action="append", type=int, metavar="K", help="demo index 0..6 (repeatable; default all)")
     p.add_argument("--out", type=Path, default=Path("demos"), help="output folder")
-    p.add_argument("--variant", choices=VARIANTS, default="vertical",
-                   help="vertical: gravity in the arm plane; table: perpendicular to it")
+    p.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="vertical",
+        help="vertical: gravity in the arm plane; table: perpendicular to it",
+    )
     p.add_argument("--control-period", type=float, default=0.05, help="s, zero-order-hold period")
     p.add_argument("--timestep", type=float, default=0.002, help="s, physics step (divides the period)")
     p.add_argument("--scale", type=float, default=0.003, help="workspace m per LASA mm")
@@ -60,8 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--settle-time", type=float, default=1.0, help="s recorded at rest at the goal")
     p.add_argument("--strict-saturation", action="store_true", help="fail instead of clipping the expert")
     aug = p.add_argument_group("excitation episodes")
-    aug.add_argument("--augment", default="all", metavar="KINDS",
-                     help=f"'all', 'none', or a comma list of {','.join(AUGMENT_KINDS)}")
+    aug.add_argument(
+        "--augment", default="all", metavar="KINDS", help=f"'all', 'none', or a comma list of {','.join(AUGMENT_KINDS)}"
+    )
     for kind in AUGMENT_KINDS:
         aug.add_argument(f"--n-{kind}", type=int, default=2, help=f"{kind} episodes per demo")
     aug.add_argument("--noise-scale", type=float, default=1.0, help="noise std / clean torque std")
@@ -86,17 +93,29 @@ def _augment_kinds(text: str) -> tuple[str, ...]:
 def config_from_args(args: argparse.Namespace) -> RecordConfig:
     """Validated configuration from parsed options (raises ConfigError)."""
     augment = AugmentConfig.only(
-        _augment_kinds(args.augment), n_noise=args.n_noise, n_perturb=args.n_perturb,
-        n_goal=args.n_goal, noise_scale=args.noise_scale, perturb_radius=args.perturb_radius,
-        goal_radius=args.goal_radius, goal_duration=args.goal_duration)
+        _augment_kinds(args.augment),
+        n_noise=args.n_noise,
+        n_perturb=args.n_perturb,
+        n_goal=args.n_goal,
+        noise_scale=args.noise_scale,
+        perturb_radius=args.perturb_radius,
+        goal_radius=args.goal_radius,
+        goal_duration=args.goal_duration,
+    )
     cfg = RecordConfig(
         arm=ArmConfig(variant=args.variant, timestep=args.timestep),
-        expert=ExpertConfig(kp=args.kp, kd=args.kd, control_period=args.control_period,
-                            on_saturation="raise" if args.strict_saturation else "clip"),
+        expert=ExpertConfig(
+            kp=args.kp,
+            kd=args.kd,
+            control_period=args.control_period,
+            on_saturation="raise" if args.strict_saturation else "clip",
+        ),
         workspace=WorkspaceMap(goal=tuple(args.goal), scale=args.scale),
         limits=ReachabilityLimits(singularity_margin=args.singularity_margin),
         reference=ReferenceConfig(ramp_time=args.ramp_time, settle_time=args.settle_time),
-        augment=augment, seed=args.seed)
+        augment=augment,
+        seed=args.seed,
+    )
     cfg.expert.substeps(cfg.arm.timestep)
     return cfg
 
@@ -125,8 +144,9 @@ def _task(job: tuple[str, int, str]) -> list[EpisodeStats]:
     return _RECORDER.record(shape, k, Path(out))
 
 
-def record(cfg: RecordConfig, shapes: list[str], demos: list[int], out: Path,
-           workers: int = 1, progress: bool = True) -> list[EpisodeStats]:
+def record(
+    cfg: RecordConfig, shapes: list[str], demos: list[int], out: Path, workers: int = 1, progress: bool = True
+) -> list[EpisodeStats]:
     """Check every (shape, demo), then record them on ``workers`` processes; stats of every file."""
     plans = {(s, k): plan_demo(cfg, s, k) for s in shapes for k in demos}  # fails before writing
     jobs = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
@@ -156,8 +176,12 @@ def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[Epis
     with other settings would be a silently inconsistent dataset. Other demos' files are kept.
     """
     written = {Path(r.file).resolve() for r in rows}
-    candidates = [p for s in shapes for k in demos
-                  for p in sorted([*(out / s).glob(f"demo_{k}.mcap"), *(out / s).glob(f"demo_{k}_*.mcap")])]
+    candidates = [
+        p
+        for s in shapes
+        for k in demos
+        for p in sorted([*(out / s).glob(f"demo_{k}.mcap"), *(out / s).glob(f"demo_{k}_*.mcap")])
+    ]
     stale = [p for p in candidates if p.resolve() not in written]
     for path in stale:
         path.unlink()
@@ -190,11 +214,21 @@ def main(argv: list[str] | None = None) -> int:
     table = summarize(rows)
     print(format_table(table, cfg.arm.torque_limits))
     w = worst_clean(rows)
-    print(f"\n{len(rows)} files in {args.out} ({len(stale)} stale removed), wall {wall:.1f} s; worst "
-          f"tracking {w.shape} demo {w.demo_index}: {1e3 * w.rms_error:.3f} mm RMS")
+    print(
+        f"\n{len(rows)} files in {args.out} ({len(stale)} stale removed), wall {wall:.1f} s; worst "
+        f"tracking {w.shape} demo {w.demo_index}: {1e3 * w.rms_error:.3f} mm RMS"
+    )
     if args.summary_json:
-        atomic_write_json(args.summary_json, {"wall_time_s": wall, "config": asdict(cfg), "shapes": table,
-                                        "episodes": [asdict(r) for r in rows], "argv": argv or sys.argv[1:]})
+        atomic_write_json(
+            args.summary_json,
+            {
+                "wall_time_s": wall,
+                "config": asdict(cfg),
+                "shapes": table,
+                "episodes": [asdict(r) for r in rows],
+                "argv": argv or sys.argv[1:],
+            },
+        )
     return 0
 
 

@@ -22,15 +22,28 @@ from arm_imitation.errors import ArmImitationError, CheckpointError, ConfigError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 from arm_imitation.eval.scoring import Criteria
 
+
 def build_parser() -> argparse.ArgumentParser:
     """All options of `rollout-policy` (cli.py only delegates to :func:`main`)."""
-    p = argparse.ArgumentParser(prog="rollout-policy", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="rollout-policy",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="train-policy run directories")
-    p.add_argument("--demos", type=Path, help="demo folder: DIR/<Shape> or DIR holding <Shape>/ "
-                   "(default: the run's config.json data.demo_dir, else demos/)")
-    p.add_argument("--scenario", action="append", choices=SCENARIOS + ("all",), metavar="NAME",
-                   help=f"repeatable; one of {list(SCENARIOS) + ['all']} (default all)")
+    p.add_argument(
+        "--demos",
+        type=Path,
+        help="demo folder: DIR/<Shape> or DIR holding <Shape>/ "
+        "(default: the run's config.json data.demo_dir, else demos/)",
+    )
+    p.add_argument(
+        "--scenario",
+        action="append",
+        choices=SCENARIOS + ("all",),
+        metavar="NAME",
+        help=f"repeatable; one of {list(SCENARIOS) + ['all']} (default all)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder for metrics.json / comparison.json")
     d = ScenarioConfig()
     p.add_argument("--n-perturbed", type=int, default=d.n_perturbed, help="perturbed starts per held-out demo")
@@ -45,8 +58,13 @@ def build_parser() -> argparse.ArgumentParser:
     rrd.add_argument("--rrd", type=Path, metavar="PATH", help="Rerun recording (default OUT/rollouts.rrd)")
     rrd.add_argument("--no-rrd", action="store_true", help="write no Rerun recording")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--connect", metavar="URL", nargs="?", const="rerun+http://127.0.0.1:9876/proxy",
-                      help="also stream to a running viewer (falls back to the file with a warning)")
+    view.add_argument(
+        "--connect",
+        metavar="URL",
+        nargs="?",
+        const="rerun+http://127.0.0.1:9876/proxy",
+        help="also stream to a running viewer (falls back to the file with a warning)",
+    )
     view.add_argument("--serve", action="store_true", help="also serve the recording over gRPC for viewers")
     return p
 
@@ -87,8 +105,10 @@ def _print_table(comparison: dict, plant_checks: dict, labels: list[str]) -> Non
                 cells.append(f" | {'-':>28s}")
                 continue
             med = st["nse_task_median"]
-            cells.append(f" | {st['converged']:3d}/{st['n']:<3d} conv {st['diverged']:3d} div "
-                         f"{'inf' if med is None else f'{med:.3g}':>7s}")
+            cells.append(
+                f" | {st['converged']:3d}/{st['n']:<3d} conv {st['diverged']:3d} div "
+                f"{'inf' if med is None else f'{med:.3g}':>7s}"
+            )
         rhos = [c["rho_plant"] for c in plant_checks.values() if c.get("label") == label]
         ok = sum(bool(c["passed"]) for c in plant_checks.values() if c.get("label") == label)
         rho = "n/a" if not rhos or None in rhos else f"{np.median(rhos):.4f} ({ok}/{len(rhos)})"
@@ -101,12 +121,20 @@ def run(args: argparse.Namespace) -> dict:
     from arm_imitation.atomic import atomic_write_json
     from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
 
-    cfg = EvalConfig(scenarios=scenario_list(args.scenario),
-                     scenario=ScenarioConfig(n_perturbed=args.n_perturbed, perturb_radius=args.perturb_radius,
-                                             n_pushes=args.n_pushes, push_force=args.push_force,
-                                             push_steps=args.push_steps, extra_time=args.extra_time,
-                                             seed=args.seed),
-                     criteria=Criteria(), threads=args.threads)
+    cfg = EvalConfig(
+        scenarios=scenario_list(args.scenario),
+        scenario=ScenarioConfig(
+            n_perturbed=args.n_perturbed,
+            perturb_radius=args.perturb_radius,
+            n_pushes=args.n_pushes,
+            push_force=args.push_force,
+            push_steps=args.push_steps,
+            extra_time=args.extra_time,
+            seed=args.seed,
+        ),
+        criteria=Criteria(),
+        threads=args.threads,
+    )
     missing = [str(r) for r in args.runs if not (r / "config.json").is_file()]
     if missing:
         raise CheckpointError(f"not train-policy run directories (no config.json): {missing}")
@@ -120,9 +148,10 @@ def run(args: argparse.Namespace) -> dict:
     metrics["rrd"] = None if observer is None else str(observer.path)
     atomic_write_json(args.out / "metrics.json", metrics)
     if len(metrics["policies"]) > 1:
-        atomic_write_json(args.out / "comparison.json", {"policies": metrics["policies"],
-                                                         "aggregate": metrics["aggregate"],
-                                                         "plant_check": metrics["plant_check"]})
+        atomic_write_json(
+            args.out / "comparison.json",
+            {"policies": metrics["policies"], "aggregate": metrics["aggregate"], "plant_check": metrics["plant_check"]},
+        )
     return metrics
 
 
@@ -147,8 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     if failed:
         print(f"plant check FAILED (real closed loop not stable at the goal, ρ >= 1): {failed}")
     where = f"; recording {metrics['rrd']} (open with `rerun {metrics['rrd']}`)" if metrics["rrd"] else ""
-    print(f"\n{sum(len(v) for v in metrics['scenarios'].values())} rollouts in {time.perf_counter() - t0:.1f} s; "
-          f"metrics {args.out / 'metrics.json'}{where}")
+    print(
+        f"\n{sum(len(v) for v in metrics['scenarios'].values())} rollouts in {time.perf_counter() - t0:.1f} s; "
+        f"metrics {args.out / 'metrics.json'}{where}"
+    )
     return 0
 
 

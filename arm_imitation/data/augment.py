@@ -51,7 +51,7 @@ class AugmentConfig:
                 raise ConfigError(f"{name} must be finite and > 0, got {value!r}")
 
     @classmethod
-    def only(cls, kinds: tuple[str, ...], **kwargs) -> "AugmentConfig":
+    def only(cls, kinds: tuple[str, ...], **kwargs) -> AugmentConfig:
         """Config with the counts of kinds not in ``kinds`` set to 0 (``()`` = clean demos only)."""
         unknown = [k for k in kinds if k not in AUGMENT_KINDS]
         if unknown:
@@ -75,8 +75,8 @@ def split_tag(tag: str) -> tuple[str, int]:
     if tag == "clean":
         return "clean", 0
     for kind in AUGMENT_KINDS:
-        if tag.startswith(kind) and tag[len(kind):].isdigit():
-            return kind, int(tag[len(kind):])
+        if tag.startswith(kind) and tag[len(kind) :].isdigit():
+            return kind, int(tag[len(kind) :])
     raise ConfigError(f"bad episode tag {tag!r}; expected 'clean' or <kind><j> with kind in {list(AUGMENT_KINDS)}")
 
 

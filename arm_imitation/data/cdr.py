@@ -45,27 +45,27 @@ class FixedLayout:
         if from_header:
             self._pos += len(data)
 
-    def const_uint32(self, value: int) -> "FixedLayout":
+    def const_uint32(self, value: int) -> FixedLayout:
         """A constant uint32 (e.g. a sequence count)."""
         self._align(4)
         self._const_bytes(f"_c{len(self._fields)}", int(value).to_bytes(4, "little"))
         return self
 
-    def const_string(self, text: str) -> "FixedLayout":
+    def const_string(self, text: str) -> FixedLayout:
         """A constant string: uint32 length incl. NUL, UTF-8 bytes, NUL."""
         data = text.encode("utf-8")
         self.const_uint32(len(data) + 1)
         self._const_bytes(f"_s{len(self._fields)}", data + b"\0")
         return self
 
-    def const_string_seq(self, texts: list[str]) -> "FixedLayout":
+    def const_string_seq(self, texts: list[str]) -> FixedLayout:
         """A constant ``string[]``."""
         self.const_uint32(len(texts))
         for text in texts:
             self.const_string(text)
         return self
 
-    def var(self, name: str, code: str, count: int | None = None) -> "FixedLayout":
+    def var(self, name: str, code: str, count: int | None = None) -> FixedLayout:
         """A variable primitive (numpy code '<i4', '<u4', '<f8', ...): a scalar, or ``count``
         consecutive values (a column of shape (T, count))."""
         size = np.dtype(code).itemsize
@@ -74,7 +74,7 @@ class FixedLayout:
         self._pos += size * (1 if count is None else count)
         return self
 
-    def float64_seq(self, name: str | None, count: int) -> "FixedLayout":
+    def float64_seq(self, name: str | None, count: int) -> FixedLayout:
         """A ``float64[]`` of fixed length ``count`` (count 0 writes just the length; name unused)."""
         self.const_uint32(count)
         if count:
@@ -86,8 +86,9 @@ class FixedLayout:
     def dtype(self) -> np.dtype:
         """Packed structured dtype of one message (padding bytes are unnamed, hence zero)."""
         names, formats, offsets = zip(*self._fields)
-        return np.dtype({"names": list(names), "formats": list(formats), "offsets": list(offsets),
-                         "itemsize": 4 + self._pos})
+        return np.dtype(
+            {"names": list(names), "formats": list(formats), "offsets": list(offsets), "itemsize": 4 + self._pos}
+        )
 
     @property
     def variables(self) -> tuple[str, ...]:
@@ -108,7 +109,7 @@ class FixedLayout:
             arr[name] = values
         size = arr.dtype.itemsize
         raw = arr.tobytes()
-        return [raw[i:i + size] for i in range(0, len(raw), size)]
+        return [raw[i : i + size] for i in range(0, len(raw), size)]
 
     def decode(self, messages: list[bytes]) -> dict[str, np.ndarray] | None:
         """Columns (leading axis T) of T messages, or None if any message is not of this layout."""

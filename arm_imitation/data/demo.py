@@ -16,22 +16,22 @@ import numpy as np
 from arm_imitation.errors import ConfigError
 
 REQUIRED_METADATA_KEYS: tuple[str, ...] = (
-    "shape",             # LASA shape name, e.g. "Angle"
-    "demo_index",        # LASA demo k, 0..6
-    "episode",           # episode tag: "clean" or e.g. "noise0", "perturb1", "goal2"
-    "control_period",    # s, float > 0; t[k] = k * control_period
+    "shape",  # LASA shape name, e.g. "Angle"
+    "demo_index",  # LASA demo k, 0..6
+    "episode",  # episode tag: "clean" or e.g. "noise0", "perturb1", "goal2"
+    "control_period",  # s, float > 0; t[k] = k * control_period
     "physics_timestep",  # s, MuJoCo timestep
     "workspace_origin",  # [x, y] m, workspace point of the LASA origin (the goal)
-    "workspace_scale",   # m per LASA mm
-    "goal_xy",           # [x, y] m, end-effector goal
-    "q_goal",            # [q1, q2] rad, joint goal
-    "variant",           # arm variant, e.g. "vertical" / "table"
-    "expert_gains",      # {"kp": ..., "kd": ...} or similar, JSON
-    "joint_names",       # [name1, name2], names in JointState messages
-    "torque_limits",     # [tau1_max, tau2_max] N·m
-    "package_version",   # arm_imitation.__version__
-    "seed",              # int RNG seed of the episode
-    "noise_std",         # [s1, s2] N·m torque-noise std (0 for clean)
+    "workspace_scale",  # m per LASA mm
+    "goal_xy",  # [x, y] m, end-effector goal
+    "q_goal",  # [q1, q2] rad, joint goal
+    "variant",  # arm variant, e.g. "vertical" / "table"
+    "expert_gains",  # {"kp": ..., "kd": ...} or similar, JSON
+    "joint_names",  # [name1, name2], names in JointState messages
+    "torque_limits",  # [tau1_max, tau2_max] N·m
+    "package_version",  # arm_imitation.__version__
+    "seed",  # int RNG seed of the episode
+    "noise_std",  # [s1, s2] N·m torque-noise std (0 for clean)
 )
 """Keys that every DemoRecord.metadata must contain (values: any JSON)."""
 
@@ -55,8 +55,9 @@ def canonical_json(value: Any) -> str:
     Python floats are written with ``repr`` and so parse back to the identical float64.
     """
     try:
-        return json.dumps(value, sort_keys=True, allow_nan=False, default=_to_json_default,
-                          separators=(",", ":"), ensure_ascii=False)
+        return json.dumps(
+            value, sort_keys=True, allow_nan=False, default=_to_json_default, separators=(",", ":"), ensure_ascii=False
+        )
     except ValueError as exc:
         raise ConfigError(f"metadata must not contain NaN or infinity: {exc}") from exc
 
@@ -137,8 +138,10 @@ class DemoRecord:
         grid = time_grid(t.size, self.metadata["control_period"])
         if not np.array_equal(t, grid):
             bad = int(np.argmax(t != grid))
-            raise ConfigError(f"DemoRecord.t must equal np.arange(T) * control_period exactly "
-                              f"(time_grid); first mismatch at step {bad}: {t[bad]!r} != {grid[bad]!r}")
+            raise ConfigError(
+                f"DemoRecord.t must equal np.arange(T) * control_period exactly "
+                f"(time_grid); first mismatch at step {bad}: {t[bad]!r} != {grid[bad]!r}"
+            )
         self.t = np.ascontiguousarray(t)
         for name in ARRAY_FIELDS:
             setattr(self, name, _check_array(name, getattr(self, name), t.size))
@@ -159,7 +162,7 @@ class DemoRecord:
         """The two joint names, from metadata["joint_names"]."""
         return list(self.metadata["joint_names"])
 
-    def equals(self, other: "DemoRecord") -> bool:
+    def equals(self, other: DemoRecord) -> bool:
         """Exact equality: metadata, MJCF text, and every array bitwise (incl. the sign of zeros)."""
         if self.metadata != other.metadata or self.mjcf_xml != other.mjcf_xml:
             return False

@@ -18,18 +18,37 @@ from typing import Any
 import numpy as np
 from mcap_ros2.decoder import DecoderFactory
 
+from arm_imitation.data.cdr import FixedLayout
 from arm_imitation.data.demo import (
-    ARRAY_FIELDS, REQUIRED_METADATA_KEYS, DemoRecord, canonical_json, time_grid,
+    ARRAY_FIELDS,
+    REQUIRED_METADATA_KEYS,
+    DemoRecord,
+    canonical_json,
+    time_grid,
+)
+from arm_imitation.data.scan import Scan, duplicate_topics, scan_file, topic_channels
+from arm_imitation.data.schema import (
+    FILE_INFO_KEYS,
+    FILE_INFO_NAME,
+    FORMAT_VERSION,
+    MESSAGE_ENCODING,
+    METADATA_NAME,
+    MJCF_ATTACHMENT_NAME,
+    POINT_STAMPED,
+    PROFILE,
+    SCHEMA_ENCODING,
+    TOPIC_EE_MEASURED,
+    TOPIC_EE_REFERENCE,
+    TOPIC_EXPERT,
+    TOPIC_JOINT_STATES,
+    TOPIC_SCHEMAS,
+    TOPICS,
+    joint_state_layout,
+    point_stamped_layout,
+    schema_text,
+    stamp_ns,
 )
 from arm_imitation.errors import ConfigError, McapReadError
-from arm_imitation.data.schema import (
-    FILE_INFO_KEYS, FILE_INFO_NAME, FORMAT_VERSION, MESSAGE_ENCODING, METADATA_NAME,
-    MJCF_ATTACHMENT_NAME, PROFILE, SCHEMA_ENCODING, TOPIC_EE_MEASURED, TOPIC_EE_REFERENCE,
-    POINT_STAMPED, TOPIC_EXPERT, TOPIC_JOINT_STATES, TOPIC_SCHEMAS, TOPICS, joint_state_layout,
-    point_stamped_layout, schema_text, stamp_ns,
-)
-from arm_imitation.data.cdr import FixedLayout
-from arm_imitation.data.scan import Scan, duplicate_topics, scan_file, topic_channels
 
 
 @dataclass
@@ -62,7 +81,8 @@ def _check_schemas(scan: Scan, path: Path) -> None:
         if found != (expected, SCHEMA_ENCODING) or ch.message_encoding != MESSAGE_ENCODING:
             raise McapReadError(
                 f"{path}: topic {topic} has schema {found[0]!r} ({found[1]!r}, message encoding "
-                f"{ch.message_encoding!r}); expected {expected!r} ({SCHEMA_ENCODING!r}, {MESSAGE_ENCODING!r})")
+                f"{ch.message_encoding!r}); expected {expected!r} ({SCHEMA_ENCODING!r}, {MESSAGE_ENCODING!r})"
+            )
 
 
 def _layouts(names: list[str]) -> dict[str, FixedLayout]:
@@ -95,8 +115,12 @@ def _topic_columns(scan: Scan, topic: str, layout: FixedLayout | None) -> dict[s
     ch = topic_channels(scan).get(topic)
     messages = [m.data for m in scan.messages.get(ch.id, [])] if ch else []
     schema = scan.schemas.get(ch.schema_id) if ch else None
-    if layout is not None and schema is not None and schema.name == TOPIC_SCHEMAS[topic] \
-            and schema.data == schema_text(schema.name).encode():
+    if (
+        layout is not None
+        and schema is not None
+        and schema.name == TOPIC_SCHEMAS[topic]
+        and schema.data == schema_text(schema.name).encode()
+    ):
         cols = layout.decode(messages)
         if cols is not None:
             return cols
@@ -111,7 +135,9 @@ def _arrays(scan: Scan, names: list[str] | None) -> dict[str, Any]:
     js = cols[TOPIC_JOINT_STATES]
     return {
         "stamp_ns": _stamps(js),
-        "q": js["position"], "qd": js["velocity"], "tau": js["effort"],
+        "q": js["position"],
+        "qd": js["velocity"],
+        "tau": js["effort"],
         "tau_expert": cols[TOPIC_EXPERT]["effort"],
         "ee": np.ascontiguousarray(cols[TOPIC_EE_MEASURED]["point"][:, :2]),
         "ee_ref": np.ascontiguousarray(cols[TOPIC_EE_REFERENCE]["point"][:, :2]),
@@ -140,8 +166,9 @@ def _check_content(scan: Scan, path: Path, arrays: dict[str, Any], names: list[s
     for topic, stamps in arrays["stamps"].items():
         log_times = np.array([m.log_time for m in scan.messages[channels[topic].id]], dtype=np.int64)
         if not (np.array_equal(stamps, grid) and np.array_equal(log_times, grid)):
-            raise McapReadError(f"{path}: {topic} header stamps or log times are not on the grid "
-                                f"round(k * control_period * 1e9) ns")
+            raise McapReadError(
+                f"{path}: {topic} header stamps or log times are not on the grid round(k * control_period * 1e9) ns"
+            )
 
 
 def _user_metadata(scan: Scan, path: Path) -> dict[str, Any]:
@@ -154,8 +181,9 @@ def _user_metadata(scan: Scan, path: Path) -> dict[str, Any]:
         raise McapReadError(f"{path}: metadata record {METADATA_NAME!r} is not valid JSON: {exc}") from exc
     missing = [k for k in REQUIRED_METADATA_KEYS if k not in meta]
     if missing:
-        raise McapReadError(f"{path}: metadata is missing required keys {missing}; "
-                            f"required: {list(REQUIRED_METADATA_KEYS)}")
+        raise McapReadError(
+            f"{path}: metadata is missing required keys {missing}; required: {list(REQUIRED_METADATA_KEYS)}"
+        )
     return meta
 
 

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation import __version__
-from arm_imitation.sim.arm import JOINT_NAMES, Arm, ArmConfig
 from arm_imitation.data.augment import AugmentConfig, episode_seed, split_tag, start_offset, torque_noise
+from arm_imitation.data.writer import DemoRecord, write_demo
+from arm_imitation.sim.arm import JOINT_NAMES, Arm, ArmConfig
 from arm_imitation.sim.expert import ComputedTorqueExpert, Episode, ExpertConfig, run_episode
 from arm_imitation.task.lasa import SHAPES, load_shape
-from arm_imitation.data.writer import DemoRecord, write_demo
 from arm_imitation.task.reference import JointReference, ReferenceConfig, RetimedPath, hold_reference, sample_path
 from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap, check_reachable
 
@@ -73,8 +73,11 @@ def plan_demo(cfg: RecordConfig, shape: str, k: int) -> DemoPlan:
     """
     demo = load_shape(shape).demos[k]
     kin = cfg.arm.kinematics()
-    limits = cfg.limits if cfg.limits.joint_ranges else ReachabilityLimits(
-        cfg.limits.singularity_margin, cfg.arm.joint_ranges)
+    limits = (
+        cfg.limits
+        if cfg.limits.joint_ranges
+        else ReachabilityLimits(cfg.limits.singularity_margin, cfg.arm.joint_ranges)
+    )
     path_m = cfg.workspace.to_workspace(demo.pos)
     check_reachable(path_m, kin, limits, cfg.workspace, f"{shape} demo {k}")
     path = RetimedPath(demo.t, path_m, cfg.reference.ramp_time)
@@ -124,22 +127,41 @@ class DemoRecorder:
         """The metadata record of one episode file (all REQUIRED_METADATA_KEYS and more)."""
         cfg, kin = self.cfg, self.cfg.arm.kinematics()
         return {
-            "shape": plan.shape, "demo_index": plan.demo_index, "episode": tag,
-            "control_period": cfg.expert.control_period, "physics_timestep": cfg.arm.timestep,
-            "workspace_origin": list(cfg.workspace.goal), "workspace_scale": cfg.workspace.scale,
-            "workspace_map": cfg.workspace.as_dict(), "goal_xy": list(cfg.workspace.goal),
-            "q_goal": kin.ik(np.asarray(cfg.workspace.goal)).tolist(), "variant": cfg.arm.variant,
-            "expert_gains": cfg.expert.as_dict(), "joint_names": list(JOINT_NAMES),
-            "torque_limits": list(cfg.arm.torque_limits), "package_version": __version__,
-            "seed": plan.seeds[tag], "run_seed": cfg.seed, "noise_std": std.tolist(),
-            "start_q": plan.starts[tag].tolist(), "lasa_path_time": plan.path_time,
-            "reference": {"ramp_time": cfg.reference.ramp_time, "settle_time": cfg.reference.settle_time,
-                          "method": "CubicSpline path, quintic-smootherstep time warp"},
-            "augmentation": cfg.augment.as_dict(), "arm": cfg.arm.as_dict(),
+            "shape": plan.shape,
+            "demo_index": plan.demo_index,
+            "episode": tag,
+            "control_period": cfg.expert.control_period,
+            "physics_timestep": cfg.arm.timestep,
+            "workspace_origin": list(cfg.workspace.goal),
+            "workspace_scale": cfg.workspace.scale,
+            "workspace_map": cfg.workspace.as_dict(),
+            "goal_xy": list(cfg.workspace.goal),
+            "q_goal": kin.ik(np.asarray(cfg.workspace.goal)).tolist(),
+            "variant": cfg.arm.variant,
+            "expert_gains": cfg.expert.as_dict(),
+            "joint_names": list(JOINT_NAMES),
+            "torque_limits": list(cfg.arm.torque_limits),
+            "package_version": __version__,
+            "seed": plan.seeds[tag],
+            "run_seed": cfg.seed,
+            "noise_std": std.tolist(),
+            "start_q": plan.starts[tag].tolist(),
+            "lasa_path_time": plan.path_time,
+            "reference": {
+                "ramp_time": cfg.reference.ramp_time,
+                "settle_time": cfg.reference.settle_time,
+                "method": "CubicSpline path, quintic-smootherstep time warp",
+            },
+            "augmentation": cfg.augment.as_dict(),
+            "arm": cfg.arm.as_dict(),
             "singularity_margin": cfg.limits.singularity_margin,
-            "stats": {"rms_error_m": episode.rms_error, "final_error_m": episode.final_error,
-                      "peak_torque_ratio": episode.peak_ratio.tolist(),
-                      "saturated_steps": episode.saturated_steps, "clipped_steps": episode.clipped_steps},
+            "stats": {
+                "rms_error_m": episode.rms_error,
+                "final_error_m": episode.final_error,
+                "peak_torque_ratio": episode.peak_ratio.tolist(),
+                "saturated_steps": episode.saturated_steps,
+                "clipped_steps": episode.clipped_steps,
+            },
         }
 
     def record(self, shape: str, k: int, out: Path) -> list[EpisodeStats]:
@@ -148,11 +170,33 @@ class DemoRecorder:
         rows = []
         for tag, (ep, std) in self.simulate(plan).items():
             path = episode_file(out, shape, k, tag)
-            record = DemoRecord(self.metadata(plan, tag, ep, std), ep.t, ep.q, ep.qd, ep.tau,
-                                ep.tau_expert, ep.ee, ep.ee_ref, self.arm.xml)
+            record = DemoRecord(
+                self.metadata(plan, tag, ep, std),
+                ep.t,
+                ep.q,
+                ep.qd,
+                ep.tau,
+                ep.tau_expert,
+                ep.ee,
+                ep.ee_ref,
+                self.arm.xml,
+            )
             write_demo(path, record)
             duration = len(ep.t) * self.cfg.expert.control_period
-            rows.append(EpisodeStats(shape, k, tag, str(path), len(ep.t), duration, ep.rms_error,
-                                     float(ep.tracking_error.max()), ep.final_error,
-                                     ep.peak_ratio.tolist(), ep.saturated_steps, ep.clipped_steps))
+            rows.append(
+                EpisodeStats(
+                    shape,
+                    k,
+                    tag,
+                    str(path),
+                    len(ep.t),
+                    duration,
+                    ep.rms_error,
+                    float(ep.tracking_error.max()),
+                    ep.final_error,
+                    ep.peak_ratio.tolist(),
+                    ep.saturated_steps,
+                    ep.clipped_steps,
+                )
+            )
         return rows

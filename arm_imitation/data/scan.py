@@ -38,7 +38,7 @@ def _summary_crc_ok(data: bytes, footer: Footer) -> bool:
     if footer.summary_crc == 0:
         return True
     start = footer.summary_start or len(data) - 8 - 29  # no summary: just the footer's fields
-    return zlib.crc32(data[start:len(data) - 8 - 4]) == footer.summary_crc
+    return zlib.crc32(data[start : len(data) - 8 - 4]) == footer.summary_crc
 
 
 def scan_file(path: Path) -> Scan:

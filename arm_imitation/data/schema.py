@@ -54,7 +54,8 @@ def _concat(main: str, *deps: str) -> str:
 _DEFINITIONS: dict[str, str] = {
     JOINT_STATE: _concat(
         "std_msgs/Header header\n\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
-        _HEADER, _TIME,
+        _HEADER,
+        _TIME,
     ),
     POINT_STAMPED: _concat("std_msgs/Header header\ngeometry_msgs/Point point\n", _HEADER, _TIME, _POINT),
 }

@@ -18,28 +18,36 @@ def summarize(rows: list[EpisodeStats]) -> list[dict]:
     for shape in shapes:
         mine = [r for r in rows if r.shape == shape]
         clean = [r for r in mine if r.tag == "clean"]
-        table.append({
-            "shape": shape, "files": len(mine), "demos": len(clean),
-            "rms_mm": 1e3 * max(r.rms_error for r in clean),
-            "max_mm": 1e3 * max(r.max_error for r in clean),
-            "final_mm": 1e3 * max(r.final_error for r in clean),
-            "peak_ratio": np.max([r.peak_ratio for r in mine], axis=0).tolist(),
-            "saturated": sum(r.saturated_steps for r in mine),
-            "clipped": sum(r.clipped_steps for r in mine),
-            "duration_s": float(np.mean([r.duration for r in clean])),
-        })
+        table.append(
+            {
+                "shape": shape,
+                "files": len(mine),
+                "demos": len(clean),
+                "rms_mm": 1e3 * max(r.rms_error for r in clean),
+                "max_mm": 1e3 * max(r.max_error for r in clean),
+                "final_mm": 1e3 * max(r.final_error for r in clean),
+                "peak_ratio": np.max([r.peak_ratio for r in mine], axis=0).tolist(),
+                "saturated": sum(r.saturated_steps for r in mine),
+                "clipped": sum(r.clipped_steps for r in mine),
+                "duration_s": float(np.mean([r.duration for r in clean])),
+            }
+        )
     return table
 
 
 def format_table(table: list[dict], limits: tuple[float, float]) -> str:
     """Fixed-width text table of :func:`summarize` output; ``limits`` (2,) N m for the header."""
-    head = (f"{'shape':<17}{'files':>6}{'rms mm':>8}{'max mm':>8}{'final mm':>10}"
-            f"{'|tau|/lim sh':>13}{'el':>6}{'sat':>5}{'clip':>6}{'dur s':>7}")
+    head = (
+        f"{'shape':<17}{'files':>6}{'rms mm':>8}{'max mm':>8}{'final mm':>10}"
+        f"{'|tau|/lim sh':>13}{'el':>6}{'sat':>5}{'clip':>6}{'dur s':>7}"
+    )
     lines = [head, "-" * len(head)]
     for r in table:
-        lines.append(f"{r['shape']:<17}{r['files']:>6}{r['rms_mm']:>8.3f}{r['max_mm']:>8.3f}"
-                     f"{r['final_mm']:>10.4f}{r['peak_ratio'][0]:>13.2f}{r['peak_ratio'][1]:>6.2f}"
-                     f"{r['saturated']:>5}{r['clipped']:>6}{r['duration_s']:>7.2f}")
+        lines.append(
+            f"{r['shape']:<17}{r['files']:>6}{r['rms_mm']:>8.3f}{r['max_mm']:>8.3f}"
+            f"{r['final_mm']:>10.4f}{r['peak_ratio'][0]:>13.2f}{r['peak_ratio'][1]:>6.2f}"
+            f"{r['saturated']:>5}{r['clipped']:>6}{r['duration_s']:>7.2f}"
+        )
     lines.append(f"(torque limits {limits[0]:g} / {limits[1]:g} N m; tracking over clean demos)")
     return "\n".join(lines)
 

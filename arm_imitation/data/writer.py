@@ -39,21 +39,18 @@ CDR float64 fields and round-trip bitwise.
 
 from __future__ import annotations
 
-import hashlib
 import functools
+import hashlib
 import importlib.metadata
-import os
 import re
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
-
-from arm_imitation.atomic import atomic_write
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from arm_imitation.errors import ConfigError, McapReadError  # noqa: F401  (McapReadError re-exported)
+from arm_imitation.atomic import atomic_write
 from arm_imitation.data.demo import (  # noqa: F401  (re-exported API)
     REQUIRED_METADATA_KEYS,
     DemoRecord,
@@ -65,9 +62,9 @@ from arm_imitation.data.schema import (  # noqa: F401  (re-exported API)
     CHUNK_SIZE,
     FILE_INFO_NAME,
     FORMAT_VERSION,
+    MESSAGE_ENCODING,
     METADATA_NAME,
     MJCF_ATTACHMENT_NAME,
-    MESSAGE_ENCODING,
     MJCF_MEDIA_TYPE,
     PROFILE,
     SCHEMA_ENCODING,
@@ -84,7 +81,7 @@ from arm_imitation.data.schema import (  # noqa: F401  (re-exported API)
     schema_text,
     stamp_ns,
 )
-
+from arm_imitation.errors import ConfigError, McapReadError  # noqa: F401  (McapReadError re-exported)
 
 _MCAP_VERSION = importlib.metadata.version("mcap")
 
@@ -116,7 +113,8 @@ def encode_topics(record: DemoRecord) -> dict[str, list[bytes]]:
     zeros = np.zeros((record.n_steps, 1))
     return {
         TOPIC_JOINT_STATES: joint_state_layout(names).encode(
-            **stamp, position=record.q, velocity=record.qd, effort=record.tau),
+            **stamp, position=record.q, velocity=record.qd, effort=record.tau
+        ),
         TOPIC_EXPERT: joint_state_layout(names, with_state=False).encode(**stamp, effort=record.tau_expert),
         TOPIC_EE_MEASURED: point_stamped_layout().encode(**stamp, point=np.hstack([record.ee, zeros])),
         TOPIC_EE_REFERENCE: point_stamped_layout().encode(**stamp, point=np.hstack([record.ee_ref, zeros])),
@@ -126,12 +124,19 @@ def encode_topics(record: DemoRecord) -> dict[str, list[bytes]]:
 def _write_stream(stream: BinaryIO, record: DemoRecord, chunk_size: int) -> None:
     writer = McapWriter(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True)
     writer.start(profile=PROFILE, library=f"arm_imitation {_installed_version()} (mcap {_MCAP_VERSION})")
-    writer.add_attachment(create_time=0, log_time=0, name=MJCF_ATTACHMENT_NAME,
-                          media_type=MJCF_MEDIA_TYPE, data=record.mjcf_xml.encode("utf-8"))
+    writer.add_attachment(
+        create_time=0,
+        log_time=0,
+        name=MJCF_ATTACHMENT_NAME,
+        media_type=MJCF_MEDIA_TYPE,
+        data=record.mjcf_xml.encode("utf-8"),
+    )
     writer.add_metadata(METADATA_NAME, {k: canonical_json(v) for k, v in record.metadata.items()})
     writer.add_metadata(FILE_INFO_NAME, _file_info(record))
-    schema_ids = {name: writer.register_schema(name, SCHEMA_ENCODING, schema_text(name).encode())
-                  for name in dict.fromkeys(TOPIC_SCHEMAS.values())}
+    schema_ids = {
+        name: writer.register_schema(name, SCHEMA_ENCODING, schema_text(name).encode())
+        for name in dict.fromkeys(TOPIC_SCHEMAS.values())
+    }
     channels = {t: writer.register_channel(t, MESSAGE_ENCODING, schema_ids[n]) for t, n in TOPIC_SCHEMAS.items()}
     payloads = encode_topics(record)
     for k, ns in enumerate(stamp_ns(record.t).tolist()):

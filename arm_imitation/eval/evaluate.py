@@ -17,10 +17,10 @@ import numpy as np
 from arm_imitation import __version__
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.eval.plant_check import plant_check
-from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
-from arm_imitation.sim.plant import ArmPlant, plant_from_demo
 from arm_imitation.eval.scenarios import SCENARIOS, DemoCase, ScenarioConfig, build_batch, demo_case
 from arm_imitation.eval.scoring import Criteria, ScoreInput, aggregate, score
+from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
+from arm_imitation.sim.plant import ArmPlant, plant_from_demo
 
 
 @dataclass(frozen=True)
@@ -69,14 +69,16 @@ def demo_folder(config: dict, demos: Path | None) -> Path:
     for cand in (base / shape, base):
         if (cand / "demo_0.mcap").exists() or any(cand.glob("demo_*.mcap")):
             return cand
-    raise ConfigError(f"no demo_*.mcap for shape {shape!r} in {str(base)!r} or {str(base / shape)!r}; "
-                      "pass --demos DIR (the folder train-policy read)")
+    raise ConfigError(
+        f"no demo_*.mcap for shape {shape!r} in {str(base)!r} or {str(base / shape)!r}; "
+        "pass --demos DIR (the folder train-policy read)"
+    )
 
 
 def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     """Load and cross-check a run (CheckpointError / ConfigError / McapReadError on any mismatch)."""
-    from arm_imitation.learn.dataset import file_hashes
     from arm_imitation.data.writer import read_demo
+    from arm_imitation.learn.dataset import file_hashes
     from arm_imitation.learn.deploy import load_policy
 
     policy = load_policy(run_dir)
@@ -88,8 +90,10 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     for k in cfg["data"]["holdout"]:
         name = f"demo_{k}.mcap"
         if name not in actual or recorded.get(name) != actual[name]:
-            raise CheckpointError(f"{folder / name} is missing or differs from the file {run_dir} was trained "
-                                  "beside (SHA-256 mismatch); pass the --demos folder the run used")
+            raise CheckpointError(
+                f"{folder / name} is missing or differs from the file {run_dir} was trained "
+                "beside (SHA-256 mismatch); pass the --demos folder the run used"
+            )
         rec = read_demo(folder / name)
         policy.check_compatible(rec.metadata)
         plant = plant or plant_from_demo(rec.mjcf_xml, rec.metadata)
@@ -98,8 +102,17 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         cases.append(demo_case(k, rec.q, rec.qd, plant))
     if plant is None:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
-    return LoadedRun(Path(run_dir), policy, plant, cases, method_tag(cfg), cfg["plant"]["shape"],
-                     cfg["plant"]["variant"], int(cfg["hyper"]["seed"]), folder)
+    return LoadedRun(
+        Path(run_dir),
+        policy,
+        plant,
+        cases,
+        method_tag(cfg),
+        cfg["plant"]["shape"],
+        cfg["plant"]["variant"],
+        int(cfg["hyper"]["seed"]),
+        folder,
+    )
 
 
 def _push_skip(push, n: int) -> np.ndarray | None:
@@ -118,11 +131,21 @@ def score_rows(res: RolloutResult, case: DemoCase, lr: LoadedRun, crit: Criteria
     for i in range(len(res.names)):
         n = int(res.fail_step[i])
         skip = _push_skip(pushes[i] if pushes is not None else None, n)
-        s = ScoreInput(x=lr.policy.state(res.q[i, :n], res.qd[i, :n]) if n else np.zeros((0, 4)), x_ref=x_ref,
-                       ee=res.ee[i, :n], ee_vel=res.ee_vel[i, :n], ee_ref=case.ee, ee_vel_ref=case.ee_vel,
-                       goal_xy=lr.plant.goal_xy, tau_cmd=res.tau_cmd[i, :n], torque_limits=lr.plant.torque_limits,
-                       dt=res.dt, sim_failed=bool(res.failed[i]), lyapunov=res.lyapunov[i, :n] if m2 else None,
-                       lyapunov_skip=skip)
+        s = ScoreInput(
+            x=lr.policy.state(res.q[i, :n], res.qd[i, :n]) if n else np.zeros((0, 4)),
+            x_ref=x_ref,
+            ee=res.ee[i, :n],
+            ee_vel=res.ee_vel[i, :n],
+            ee_ref=case.ee,
+            ee_vel_ref=case.ee_vel,
+            goal_xy=lr.plant.goal_xy,
+            tau_cmd=res.tau_cmd[i, :n],
+            torque_limits=lr.plant.torque_limits,
+            dt=res.dt,
+            sim_failed=bool(res.failed[i]),
+            lyapunov=res.lyapunov[i, :n] if m2 else None,
+            lyapunov_skip=skip,
+        )
         out.append(score(s, crit))
     return out
 
@@ -131,11 +154,26 @@ def _records(res: RolloutResult, scores: list[dict], batch, lr: LoadedRun, label
     rows = []
     for i, sc in enumerate(scores):
         meta = batch.meta[i] if batch.meta is not None else {}
-        rows.append({"name": res.names[i], "scenario": res.scenario[i], "label": label, "run": str(lr.run_dir),
-                     "shape": lr.shape, "variant": lr.variant, "seed": lr.seed, "demo": case.index, **sc,
-                     "fail_reason": res.fail_reason[i] or None, "n_samples": int(res.fail_step[i]),
-                     "start_q": batch.q0[i].tolist(), "push": meta.get("push"), "mismatch": meta.get("mismatch"),
-                     "wall_time_s": res.wall_time_s / len(scores), "batch_wall_time_s": res.wall_time_s})
+        rows.append(
+            {
+                "name": res.names[i],
+                "scenario": res.scenario[i],
+                "label": label,
+                "run": str(lr.run_dir),
+                "shape": lr.shape,
+                "variant": lr.variant,
+                "seed": lr.seed,
+                "demo": case.index,
+                **sc,
+                "fail_reason": res.fail_reason[i] or None,
+                "n_samples": int(res.fail_step[i]),
+                "start_q": batch.q0[i].tolist(),
+                "push": meta.get("push"),
+                "mismatch": meta.get("mismatch"),
+                "wall_time_s": res.wall_time_s / len(scores),
+                "batch_wall_time_s": res.wall_time_s,
+            }
+        )
     return rows
 
 
@@ -190,15 +228,40 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=()) -
         checks[name] = check
         physics, sim_wall = physics + check["physics_steps"], sim_wall + check["sim_wall_s"]
     policies = list(dict.fromkeys(labels))
-    agg = {s: {p: aggregate([r for r in recs if r["label"] == p], seed=cfg.scenario.seed) for p in policies}
-           for s, recs in scenarios.items()}
+    agg = {
+        s: {p: aggregate([r for r in recs if r["label"] == p], seed=cfg.scenario.seed) for p in policies}
+        for s, recs in scenarios.items()
+    }
     dt = runs[0].plant.control_period
-    return {"version": __version__, "policies": policies, "scenarios": scenarios, "aggregate": agg,
-            "plant_check": checks,
-            "runs": [{"run": str(r.run_dir), "label": lab, "name": n, "shape": r.shape, "variant": r.variant,
-                      "seed": r.seed, "holdout": [c.index for c in r.cases], "demo_dir": str(r.demo_dir)}
-                     for r, lab, n in zip(runs, labels, names)],
-            "config": {"scenarios": list(cfg.scenarios), "scenario": cfg.scenario.describe(dt),
-                       "criteria": asdict(cfg.criteria), "threads": cfg.threads},
-            "timing": {"wall_time_s": time.perf_counter() - t0, "sim_wall_s": sim_wall, "physics_steps": physics,
-                       "physics_steps_per_s": physics / sim_wall if sim_wall else None}}
+    return {
+        "version": __version__,
+        "policies": policies,
+        "scenarios": scenarios,
+        "aggregate": agg,
+        "plant_check": checks,
+        "runs": [
+            {
+                "run": str(r.run_dir),
+                "label": lab,
+                "name": n,
+                "shape": r.shape,
+                "variant": r.variant,
+                "seed": r.seed,
+                "holdout": [c.index for c in r.cases],
+                "demo_dir": str(r.demo_dir),
+            }
+            for r, lab, n in zip(runs, labels, names)
+        ],
+        "config": {
+            "scenarios": list(cfg.scenarios),
+            "scenario": cfg.scenario.describe(dt),
+            "criteria": asdict(cfg.criteria),
+            "threads": cfg.threads,
+        },
+        "timing": {
+            "wall_time_s": time.perf_counter() - t0,
+            "sim_wall_s": sim_wall,
+            "physics_steps": physics,
+            "physics_steps_per_s": physics / sim_wall if sim_wall else None,
+        },
+    }

@@ -81,20 +81,32 @@ def plant_check(plant: ArmPlant, policy: TorquePolicy, config: PlantCheckConfig 
     x_goal = np.concatenate([plant.q_goal, np.zeros(2)])
     J, F0 = linearise(plant, policy, x_goal, config.h)
     if not np.all(np.isfinite(J)):
-        return {"rho_plant": None, "passed": False, "reason": "simulation failed near the goal",
-                "rho_model": _model_rho(policy)}
+        return {
+            "rho_plant": None,
+            "passed": False,
+            "reason": "simulation failed near the goal",
+            "rho_model": _model_rho(policy),
+        }
     eig = np.linalg.eigvals(J)
     rho = float(np.max(np.abs(eig)))
     x_eq, residual = _fixed_point(plant, policy, x_goal.copy(), J, config)
     drift_mm = 1e3 * float(np.linalg.norm(plant.kin.fk(F0[:2]) - plant.goal_xy))
     offset = None if x_eq is None else 1e3 * float(np.linalg.norm(plant.kin.fk(x_eq[:2]) - plant.goal_xy))
     order = np.argsort(-np.abs(eig))
-    return {"rho_plant": rho, "eigenvalues": [[float(e.real), float(e.imag)] for e in eig[order]],
-            "jacobian": J.tolist(), "rho_model": _model_rho(policy), "passed": bool(rho < 1.0),
-            "goal_drift_mm": drift_mm, "goal_drift_state": float(np.linalg.norm(F0 - x_goal)),
-            "equilibrium_offset_mm": offset, "equilibrium": None if x_eq is None else x_eq.tolist(),
-            "equilibrium_residual": residual if np.isfinite(residual) else None,
-            "fd_step": config.h, "control_period": plant.control_period}
+    return {
+        "rho_plant": rho,
+        "eigenvalues": [[float(e.real), float(e.imag)] for e in eig[order]],
+        "jacobian": J.tolist(),
+        "rho_model": _model_rho(policy),
+        "passed": bool(rho < 1.0),
+        "goal_drift_mm": drift_mm,
+        "goal_drift_state": float(np.linalg.norm(F0 - x_goal)),
+        "equilibrium_offset_mm": offset,
+        "equilibrium": None if x_eq is None else x_eq.tolist(),
+        "equilibrium_residual": residual if np.isfinite(residual) else None,
+        "fd_step": config.h,
+        "control_period": plant.control_period,
+    }
 
 
 def _model_rho(policy) -> float | None:

@@ -27,9 +27,9 @@ import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, UnreachableMappingError
-from arm_imitation.task.kinematics import TwoLinkKinematics
 from arm_imitation.sim.engine import Push, RolloutBatch
 from arm_imitation.sim.plant import LINK_BODIES, ArmPlant, scaled_model
+from arm_imitation.task.kinematics import TwoLinkKinematics
 
 SCENARIOS = ("nominal", "perturbed", "pushes", "mismatch")
 
@@ -50,8 +50,10 @@ class ScenarioConfig:
 
     def __post_init__(self) -> None:
         if self.n_perturbed < 0 or self.n_pushes < 0 or self.push_steps < 1:
-            raise ConfigError(f"need n_perturbed, n_pushes >= 0 and push_steps >= 1, got "
-                              f"{self.n_perturbed}, {self.n_pushes}, {self.push_steps}")
+            raise ConfigError(
+                f"need n_perturbed, n_pushes >= 0 and push_steps >= 1, got "
+                f"{self.n_perturbed}, {self.n_pushes}, {self.push_steps}"
+            )
         if not (self.perturb_radius >= 0 and self.push_force >= 0 and self.extra_time >= 0):
             raise ConfigError("perturb_radius, push_force and extra_time must be >= 0")
         lo, hi = self.push_window
@@ -63,8 +65,12 @@ class ScenarioConfig:
 
     def describe(self, dt: float) -> dict:
         """JSON description of the distributions, for metrics.json."""
-        return {**asdict(self), "push_impulse_Ns": self.push_force * self.push_steps * dt,
-                "push_bodies": list(LINK_BODIES), "doc": __doc__}
+        return {
+            **asdict(self),
+            "push_impulse_Ns": self.push_force * self.push_steps * dt,
+            "push_bodies": list(LINK_BODIES),
+            "doc": __doc__,
+        }
 
 
 @dataclass(frozen=True)
@@ -106,8 +112,10 @@ def perturbed_starts(plant: ArmPlant, case: DemoCase, cfg: ScenarioConfig) -> tu
     lo, hi = plant.model.jnt_range[:, 0], plant.model.jnt_range[:, 1]
     bad = np.flatnonzero(np.any((q0 < lo) | (q0 > hi), axis=1))
     if bad.size:
-        raise UnreachableMappingError(f"perturbed start {int(bad[0])} (q = {q0[bad[0]].tolist()} rad) leaves "
-                                      f"the joint ranges {plant.model.jnt_range.tolist()}; lower perturb_radius")
+        raise UnreachableMappingError(
+            f"perturbed start {int(bad[0])} (q = {q0[bad[0]].tolist()} rad) leaves "
+            f"the joint ranges {plant.model.jnt_range.tolist()}; lower perturb_radius"
+        )
     return q0, np.repeat(case.qd[:1], n, axis=0)
 
 
@@ -150,10 +158,22 @@ def build_batch(plant: ArmPlant, case: DemoCase, scenarios, cfg: ScenarioConfig,
             models.append(model)
             rows.append((f"_{name}", "mismatch", q_start, qd_start, None, len(models), {"mismatch": list(scales)}))
     if not rows:
-        raise ConfigError(f"scenarios {list(scenarios)} select no rollout (n_perturbed={cfg.n_perturbed}, "
-                          f"n_pushes={cfg.n_pushes}, {len(cfg.mismatch)} mismatch arms)")
+        raise ConfigError(
+            f"scenarios {list(scenarios)} select no rollout (n_perturbed={cfg.n_perturbed}, "
+            f"n_pushes={cfg.n_pushes}, {len(cfg.mismatch)} mismatch arms)"
+        )
     names, scen, q0, qd0, pushes, model_idx, meta = zip(*rows)
     n_steps = case.n_steps + int(round(cfg.extra_time / plant.control_period))
-    return RolloutBatch(tuple(f"{s}/demo{k}{n}" for n, s in zip(names, scen)), scen, np.array(q0, float),
-                        np.array(qd0, float), n_steps, pushes, np.array(model_idx), tuple(models), label,
-                        case.ee.copy(), meta)
+    return RolloutBatch(
+        tuple(f"{s}/demo{k}{n}" for n, s in zip(names, scen)),
+        scen,
+        np.array(q0, float),
+        np.array(qd0, float),
+        n_steps,
+        pushes,
+        np.array(model_idx),
+        tuple(models),
+        label,
+        case.ee.copy(),
+        meta,
+    )

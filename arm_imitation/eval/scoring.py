@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from dtaidistance import dtw_ndim
 
-from arm_imitation.eval import stats as paired_stats
 from arm_imitation.errors import ConfigError, DataShapeError
+from arm_imitation.eval import stats as paired_stats
 
 
 @dataclass(frozen=True)
@@ -118,8 +118,10 @@ def lyapunov_scores(v: np.ndarray, crit: Criteria, skip: np.ndarray | None = Non
     if skip is not None:
         dv = dv[~np.asarray(skip, dtype=bool)[: dv.size]]
     rise = float(np.max(dv) / max(v[0], 1e-300)) if dv.size else float("-inf")
-    return {"lyapunov_max_rel_increase": rise if np.isfinite(rise) else None,
-            "lyapunov_monotone": bool(rise <= crit.lyapunov_rtol)}
+    return {
+        "lyapunov_max_rel_increase": rise if np.isfinite(rise) else None,
+        "lyapunov_monotone": bool(rise <= crit.lyapunov_rtol),
+    }
 
 
 @dataclass(frozen=True)
@@ -168,15 +170,22 @@ def score(s: ScoreInput, crit: Criteria = Criteria()) -> dict:
     ok = not s.sim_failed and dist.size > 0
     final_mm = float(1e3 * dist[-1]) if ok else None
     start_mm = float(1e3 * dist[0]) if dist.size else None
-    out = {**_shape_scores(s), "final_dist_mm": final_mm, "start_dist_mm": start_mm,
-           "converged": bool(ok and converged(dist, speed, s.dt, crit)),
-           "diverged": bool(not ok or final_mm > max(start_mm, crit.diverge_floor_mm)),
-           "sim_failed": bool(s.sim_failed),
-           "max_torque_ratio": [float(r) if np.isfinite(r) else None for r in ratio],
-           "saturated": bool(np.nanmax(ratio) > 1.0) if np.any(np.isfinite(ratio)) else False}
+    out = {
+        **_shape_scores(s),
+        "final_dist_mm": final_mm,
+        "start_dist_mm": start_mm,
+        "converged": bool(ok and converged(dist, speed, s.dt, crit)),
+        "diverged": bool(not ok or final_mm > max(start_mm, crit.diverge_floor_mm)),
+        "sim_failed": bool(s.sim_failed),
+        "max_torque_ratio": [float(r) if np.isfinite(r) else None for r in ratio],
+        "saturated": bool(np.nanmax(ratio) > 1.0) if np.any(np.isfinite(ratio)) else False,
+    }
     if s.lyapunov is not None:
-        out.update(lyapunov_scores(s.lyapunov, crit, s.lyapunov_skip) if not s.sim_failed else
-                   {"lyapunov_max_rel_increase": None, "lyapunov_monotone": None})
+        out.update(
+            lyapunov_scores(s.lyapunov, crit, s.lyapunov_skip)
+            if not s.sim_failed
+            else {"lyapunov_max_rel_increase": None, "lyapunov_monotone": None}
+        )
     return out
 
 
@@ -202,10 +211,13 @@ def _median_block(records: list[dict], key: str, seed: int) -> dict:
 
 def aggregate(records: list[dict], seed: int = 0) -> dict:
     """Counts and medians (95 % bootstrap CI; failures count as +inf) over one group of records."""
-    out = {"n": len(records), "converged": sum(bool(r["converged"]) for r in records),
-           "diverged": sum(bool(r["diverged"]) for r in records),
-           "sim_failed": sum(bool(r["sim_failed"]) for r in records),
-           "saturated": sum(bool(r.get("saturated")) for r in records)}
+    out = {
+        "n": len(records),
+        "converged": sum(bool(r["converged"]) for r in records),
+        "diverged": sum(bool(r["diverged"]) for r in records),
+        "sim_failed": sum(bool(r["sim_failed"]) for r in records),
+        "saturated": sum(bool(r.get("saturated")) for r in records),
+    }
     for key in ("nse_state", "nse_task", "path_rms_mm", "dtw_mm", "final_dist_mm"):
         out.update(_median_block(records, key, seed))
     mono = [r["lyapunov_monotone"] for r in records if r.get("lyapunov_monotone") is not None]

@@ -65,7 +65,7 @@ def bootstrap_median_ci(diffs, n_boot: int = 10_000, level: float = 0.95, seed: 
     chunk = max(1, 2_000_000 // d.size)  # bound memory: chunk × n indices at a time
     for start in range(0, n_boot, chunk):
         k = min(chunk, n_boot - start)
-        meds[start:start + k] = np.median(d[rng.integers(0, d.size, size=(k, d.size))], axis=1)
+        meds[start : start + k] = np.median(d[rng.integers(0, d.size, size=(k, d.size))], axis=1)
     a = (1.0 - level) / 2.0
     lo, hi = np.quantile(meds, [a, 1.0 - a], method="inverted_cdf")
     return MedianCI(float(np.median(d)), float(lo), float(hi), float(level), int(n_boot), int(seed))
@@ -94,5 +94,10 @@ def paired_comparison(values, reference, n_boot: int = 10_000, level: float = 0.
     and the Wilcoxon signed-rank p-value. JSON-ready (plain floats)."""
     d = paired_differences(values, reference)
     ci = bootstrap_median_ci(d, n_boot=n_boot, level=level, seed=seed)
-    return {"n": int(d.size), **asdict(ci), "ci_excludes_zero": ci.excludes_zero(),
-            "fraction_values_lower": float(np.mean(d < 0)), "wilcoxon_p": wilcoxon_p(d)}
+    return {
+        "n": int(d.size),
+        **asdict(ci),
+        "ci_excludes_zero": ci.excludes_zero(),
+        "fraction_values_lower": float(np.mean(d < 0)),
+        "wilcoxon_p": wilcoxon_p(d),
+    }

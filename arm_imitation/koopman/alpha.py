@@ -61,8 +61,14 @@ def _bcast(t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
 class Alpha(nn.Module):
     """α for E models: forward(x (E, ..., n_x), v (E, ..., n_u)) -> u (E, ..., n_u); inverse(x, u) -> v."""
 
-    def __init__(self, config: AlphaConfig, n_models: int, n_x: int, n_u: int,
-                 generators: Sequence[torch.Generator] | None = None):
+    def __init__(
+        self,
+        config: AlphaConfig,
+        n_models: int,
+        n_x: int,
+        n_u: int,
+        generators: Sequence[torch.Generator] | None = None,
+    ):
         super().__init__()
         self.config, self.n_models, self.n_x, self.n_u = config, n_models, n_x, n_u
         self.register_buffer("u_eq", torch.zeros(n_models, n_u, dtype=torch.float64))
@@ -74,7 +80,9 @@ class Alpha(nn.Module):
         """Set the equilibrium torque, (E, n_u) or (n_u,) (broadcast to every model)."""
         u_eq = torch.as_tensor(u_eq, dtype=torch.float64)
         if u_eq.shape not in ((self.n_u,), (self.n_models, self.n_u)):
-            raise DataShapeError(f"u_eq must be ({self.n_u},) or ({self.n_models}, {self.n_u}), got {tuple(u_eq.shape)}")
+            raise DataShapeError(
+                f"u_eq must be ({self.n_u},) or ({self.n_models}, {self.n_u}), got {tuple(u_eq.shape)}"
+            )
         self.u_eq.copy_(u_eq.expand(self.n_models, self.n_u))
 
     def scale_shift(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -84,13 +92,13 @@ class Alpha(nn.Module):
             off = _bcast(self.u_eq, x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
             return torch.zeros(*x.shape[:-1], self.n_u, dtype=x.dtype), off.expand(*x.shape[:-1], self.n_u)
         out = self.net(x)
-        s_hat, h = out[..., : self.n_u], out[..., self.n_u:]
+        s_hat, h = out[..., : self.n_u], out[..., self.n_u :]
         if cfg.s_mode == "normalized" or cfg.anchored:
             out0 = _bcast(self.net(torch.zeros(x.shape[0], 1, self.n_x, dtype=x.dtype))[:, 0], x)
             if cfg.s_mode == "normalized":
                 s_hat = s_hat - out0[..., : self.n_u]
             if cfg.anchored:
-                h = h - out0[..., self.n_u:] + _bcast(self.u_eq, x)
+                h = h - out0[..., self.n_u :] + _bcast(self.u_eq, x)
         s = s_hat if cfg.s_max is None else cfg.s_max * torch.tanh(s_hat / cfg.s_max)
         return s, h
 

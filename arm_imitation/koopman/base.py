@@ -78,8 +78,16 @@ class LiftedModel(nn.Module):
         cfg = self.config
         self.n_models = cfg.n_models
         self.embedding = Embedding(cfg.n_models, cfg.n_x, cfg.n_z, cfg.hidden, cfg.activation, gens)
-        self.decoder = make_decoder(cfg.decoder, cfg.n_models, cfg.n_z, cfg.n_x, cfg.hidden, gens,
-                                    activation=cfg.activation, anchored=cfg.anchor_decoder)
+        self.decoder = make_decoder(
+            cfg.decoder,
+            cfg.n_models,
+            cfg.n_z,
+            cfg.n_x,
+            cfg.hidden,
+            gens,
+            activation=cfg.activation,
+            anchored=cfg.anchor_decoder,
+        )
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """φ: (E, ..., n_x) -> (E, ..., N); φ(0) = 0."""

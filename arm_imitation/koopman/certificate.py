@@ -1,7 +1,7 @@
 """Stability certificates for trained models, per model of a batch, as JSON-serialisable dicts.
 
-For the autonomous models (M1, LKIS, SOC) the certified matrix is A; for M2 it is A_CL = A + BK. Each record holds the spectral
-radius, a Lyapunov matrix P solving P − A_CLᵀ P A_CL = I, λmin(P), λmin(P − A_CLᵀ P A_CL)
+For the autonomous models (M1, LKIS, SOC) the certified matrix is A; for M2 it is A_CL = A + BK.
+Each record holds the spectral radius, a Lyapunov matrix P solving P − A_CLᵀ P A_CL = I, λmin(P), λmin(P − A_CLᵀ P A_CL)
 (recomputed from P, not assumed), and for M2 the gain residual ‖A + BK − A_CL‖₂ (absolute and
 relative to ‖A‖₂ + ‖B‖₂‖K‖₂ + ‖A_CL‖₂) plus the matrices themselves as nested lists.
 """
@@ -26,8 +26,11 @@ def lyapunov_record(A_cl: np.ndarray) -> dict:
         rec["certified"] = False
         return rec
     D = P - A_cl.T @ P @ A_cl
-    rec.update(P=P.tolist(), P_min_eig=float(np.linalg.eigvalsh(P)[0]),
-               decrease_min_eig=float(np.linalg.eigvalsh(0.5 * (D + D.T))[0]))
+    rec.update(
+        P=P.tolist(),
+        P_min_eig=float(np.linalg.eigvalsh(P)[0]),
+        decrease_min_eig=float(np.linalg.eigvalsh(0.5 * (D + D.T))[0]),
+    )
     rec["certified"] = bool(rho < 1 and rec["P_min_eig"] > 0 and rec["decrease_min_eig"] > 0)
     return rec
 
@@ -47,9 +50,15 @@ def _m2_records(model) -> list[dict]:
         res = float(np.linalg.norm(a + b @ k - acl, 2))
         scale = float(np.linalg.norm(a, 2) + np.linalg.norm(b, 2) * np.linalg.norm(k, 2) + np.linalg.norm(acl, 2))
         rec = lyapunov_record(acl)
-        rec.update(spectral_radius_open_loop=float(np.abs(np.linalg.eigvals(a)).max()),
-                   gain_residual=res, gain_residual_relative=res / scale if scale > 0 else 0.0,
-                   A=a.tolist(), B=b.tolist(), K=k.tolist(), A_CL=acl.tolist())
+        rec.update(
+            spectral_radius_open_loop=float(np.abs(np.linalg.eigvals(a)).max()),
+            gain_residual=res,
+            gain_residual_relative=res / scale if scale > 0 else 0.0,
+            A=a.tolist(),
+            B=b.tolist(),
+            K=k.tolist(),
+            A_CL=acl.tolist(),
+        )
         out.append(rec)
     return out
 
@@ -65,7 +74,10 @@ def certificate(model) -> dict:
         records = _m2_records(model)
     else:
         raise ConfigError(f"no certificate for model {name!r}; valid: {sorted([*AUTONOMOUS, 'm2'])}")
-    return {"model": name, "n_models": len(records),
-            "all_certified": all(r["certified"] for r in records),
-            "max_spectral_radius": max(r["spectral_radius"] for r in records),
-            "models": records}
+    return {
+        "model": name,
+        "n_models": len(records),
+        "all_certified": all(r["certified"] for r in records),
+        "max_spectral_radius": max(r["spectral_radius"] for r in records),
+        "models": records,
+    }

@@ -46,8 +46,10 @@ def _converse_one(A: np.ndarray, eps: float, norm: float, Q) -> tuple[np.ndarray
     M = np.block([[P, PA.T], [PA, P]])
     ev = np.linalg.eigvalsh(M)
     if not ev[0] > 0 or ev[-1] / ev[0] > MAX_COND:
-        raise StabilityError(f"Lyapunov certificate too ill-conditioned (cond(M) = {ev[-1] / ev[0]:.3g}); "
-                             f"A is numerically not Schur stable")
+        raise StabilityError(
+            f"Lyapunov certificate too ill-conditioned (cond(M) = {ev[-1] / ev[0]:.3g}); "
+            f"A is numerically not Schur stable"
+        )
     c = max(norm / ev[-1], 1e3 * eps / ev[0])
     L = np.linalg.cholesky(c * M - eps * np.eye(M.shape[0]))
     return L, np.zeros_like(A)
@@ -74,8 +76,9 @@ def converse_stable(A, eps: float = DEFAULT_EPS, *, norm: float = 1.0, Q=None) -
     return torch.from_numpy(L), torch.from_numpy(R)
 
 
-def converse_stabilizable(A, B, K, eps: float = DEFAULT_EPS, *, norm: float = 1.0
-                          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def converse_stabilizable(
+    A, B, K, eps: float = DEFAULT_EPS, *, norm: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Parameters of Prop. 3 reproducing (A, B) with gain K (A + BK must be Schur).
 
     A (..., N, N), B (..., N, m), K (..., m, N) -> (L, R, B, S) with S = BᵀA, so that
@@ -93,8 +96,9 @@ def least_squares_A(Z0: torch.Tensor, Z1: torch.Tensor, ridge: float = 0.0) -> t
     return torch.linalg.solve(G, Z0.transpose(-1, -2) @ Z1).transpose(-1, -2)
 
 
-def least_squares_AB(Z0: torch.Tensor, V: torch.Tensor, Z1: torch.Tensor, ridge: float = 0.0
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
+def least_squares_AB(
+    Z0: torch.Tensor, V: torch.Tensor, Z1: torch.Tensor, ridge: float = 0.0
+) -> tuple[torch.Tensor, torch.Tensor]:
     """argmin Σ |z1 − A z0 − B v|²: Z0, Z1 (E, n, N), V (E, n, m) -> A (E, N, N), B (E, N, m)."""
     AB = least_squares_A(torch.cat([Z0, V], -1), torch.cat([Z1, V], -1), ridge)
     N = Z0.shape[-1]

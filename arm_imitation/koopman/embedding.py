@@ -24,8 +24,15 @@ class Embedding(nn.Module):
     With n_z == n_x there is no network and φ is the identity.
     """
 
-    def __init__(self, n_models: int, n_x: int, n_z: int, hidden: Sequence[int] = (50, 50),
-                 activation: str = "relu", generators: Sequence[torch.Generator] | None = None):
+    def __init__(
+        self,
+        n_models: int,
+        n_x: int,
+        n_z: int,
+        hidden: Sequence[int] = (50, 50),
+        activation: str = "relu",
+        generators: Sequence[torch.Generator] | None = None,
+    ):
         super().__init__()
         if n_z < n_x:
             raise ConfigError(f"lifted dimension n_z={n_z} must be >= state dimension n_x={n_x}")
@@ -45,9 +52,17 @@ class Embedding(nn.Module):
 class LearnedDecoder(nn.Module):
     """φ_L: (E, ..., n_z) -> (E, ..., n_x), an MLP; anchored (φ_L(z) − φ_L(0), so φ_L(0) = 0) by default."""
 
-    def __init__(self, n_models: int, n_z: int, n_x: int, hidden: Sequence[int] = (50, 50),
-                 activation: str = "relu", generators: Sequence[torch.Generator] | None = None,
-                 *, anchored: bool = True):
+    def __init__(
+        self,
+        n_models: int,
+        n_z: int,
+        n_x: int,
+        hidden: Sequence[int] = (50, 50),
+        activation: str = "relu",
+        generators: Sequence[torch.Generator] | None = None,
+        *,
+        anchored: bool = True,
+    ):
         super().__init__()
         self.n_models, self.n_x, self.n_z, self.anchored = n_models, n_x, n_z, anchored
         self.net = BatchedMLP(n_models, [n_z, *hidden, n_x], activation, generators=generators)
@@ -71,9 +86,17 @@ class ProjectionDecoder(nn.Module):
         return z[..., : self.n_x]
 
 
-def make_decoder(kind: str, n_models: int, n_z: int, n_x: int, hidden: Sequence[int] = (50, 50),
-                 generators: Sequence[torch.Generator] | None = None, *, activation: str = "relu",
-                 anchored: bool = True) -> nn.Module:
+def make_decoder(
+    kind: str,
+    n_models: int,
+    n_z: int,
+    n_x: int,
+    hidden: Sequence[int] = (50, 50),
+    generators: Sequence[torch.Generator] | None = None,
+    *,
+    activation: str = "relu",
+    anchored: bool = True,
+) -> nn.Module:
     """Decoder by name: "learned" (φ_L MLP) or "projection" ([I 0])."""
     if kind == "learned":
         return LearnedDecoder(n_models, n_z, n_x, hidden, activation, generators, anchored=anchored)

@@ -17,9 +17,14 @@ def warmup_cosine(epoch: int, epochs: int, warmup_epochs: int = 0, final_ratio: 
     return final_ratio + 0.5 * (1.0 - final_ratio) * (1.0 + math.cos(math.pi * frac))
 
 
-def adam_full_batch(model: torch.nn.Module, loss_fn: Callable[[], torch.Tensor], epochs: int, lr: float,
-                    lr_factor: Callable[[int], float], callback: Callable[[int, float], None] | None = None
-                    ) -> list[float]:
+def adam_full_batch(
+    model: torch.nn.Module,
+    loss_fn: Callable[[], torch.Tensor],
+    epochs: int,
+    lr: float,
+    lr_factor: Callable[[int], float],
+    callback: Callable[[int, float], None] | None = None,
+) -> list[float]:
     """Minimise ``loss_fn()`` (a scalar summed over the model's E batched models) with Adam, one
     full-batch step per epoch, step size lr · lr_factor(epoch). Returns the loss per epoch / E;
     callback(epoch, loss / E) runs after each epoch."""

@@ -54,8 +54,10 @@ class LKISConfig:
             if len(self.seed) != self.n_models:
                 raise ConfigError(f"seed must be an int or {self.n_models} ints, got {len(self.seed)}")
         if self.n_models < 1 or self.n_x < 1 or self.n_z < self.n_x or any(h < 1 for h in self.hidden):
-            raise ConfigError(f"need n_models, n_x, hidden widths >= 1 and n_z >= n_x; got {self.n_models}, "
-                              f"{self.n_x}, {self.hidden}, n_z={self.n_z}")
+            raise ConfigError(
+                f"need n_models, n_x, hidden widths >= 1 and n_z >= n_x; got {self.n_models}, "
+                f"{self.n_x}, {self.hidden}, n_z={self.n_z}"
+            )
         if self.activation not in ACTIVATIONS:
             raise ConfigError(f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}")
         if self.decoder not in DECODERS:
@@ -110,8 +112,9 @@ class LKIS(Autonomous, LiftedModel):
             raise ConfigError("LKIS has no Koopman matrix yet: call freeze(X, mask) on the training data")
         return self.K
 
-    def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
-                   ) -> dict[str, torch.Tensor]:
+    def loss_terms(
+        self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
+    ) -> dict[str, torch.Tensor]:
         """Per-model terms, each (E,): "pred", "re", "total" = pred + alpha_rec · re (module docstring),
         with K the batch's own least-squares matrix. X (E, B, T, n_x), mask (E, B, T) bool or None."""
         if U is not None or U_label is not None:
@@ -145,19 +148,28 @@ class LKISTrainConfig:
 
     def __post_init__(self) -> None:
         if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1):
-            raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1; got "
-                              f"{self.epochs}, {self.lr}, {self.lr_final_ratio}")
+            raise ConfigError(
+                f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1; got "
+                f"{self.epochs}, {self.lr}, {self.lr_final_ratio}"
+            )
 
 
-def train_lkis(model: LKIS, X: torch.Tensor, mask: torch.Tensor | None, cfg: LKISTrainConfig,
-               callback=None) -> list[float]:
+def train_lkis(
+    model: LKIS, X: torch.Tensor, mask: torch.Tensor | None, cfg: LKISTrainConfig, callback=None
+) -> list[float]:
     """Train on trajectories X (E, B, T, n_x) (full batch every epoch), then ``freeze`` K on them.
 
     callback(epoch, loss / E) is called after each epoch if given. Returns the loss per epoch
     divided by E.
     """
-    history = adam_full_batch(model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr,
-                              lambda ep: warmup_cosine(ep, cfg.epochs, 0, cfg.lr_final_ratio), callback)
+    history = adam_full_batch(
+        model,
+        lambda: model.loss(X, mask),
+        cfg.epochs,
+        cfg.lr,
+        lambda ep: warmup_cosine(ep, cfg.epochs, 0, cfg.lr_final_ratio),
+        callback,
+    )
     model.freeze(X, mask)
     if not np.isfinite(history[-1]):
         raise ConfigError(f"LKIS training diverged (final loss {history[-1]}); lower lr (got {cfg.lr})")

@@ -74,8 +74,9 @@ class M1(Autonomous, LiftedModel):
         """(E, N, N) Schur-stable state matrix."""
         return stable_matrix(self.L, self.R, self.config.eps)
 
-    def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
-                   ) -> dict[str, torch.Tensor]:
+    def loss_terms(
+        self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
+    ) -> dict[str, torch.Tensor]:
         """Per-model terms of Eq. 13, each (E,), summed over trajectories.
 
         X: (E, B, T, n_x) trajectories (sample 0 is the start); mask: (E, B, T) bool (ragged

@@ -126,8 +126,14 @@ class M2(LiftedModel):
             raise DataShapeError(f"{name} has non-finite values at valid samples")
         return U
 
-    def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U: torch.Tensor | None = None,
-                   U_label: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def loss_terms(
+        self,
+        X: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        *,
+        U: torch.Tensor | None = None,
+        U_label: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
         """Per-model loss terms, each (E,) (see module docstring).
 
         X: (E, B, T, n_x) states; U: (E, B, T, m) executed torques (required); U_label: (E, B, T, m)
@@ -145,17 +151,26 @@ class M2(LiftedModel):
         z0, z1 = Z[:, :, :-1], Z[:, :, 1:]
         KZ = apply_matrix(K, Z)
         red, c = (lambda e, msk: reduce_masked(e.sum(-1), msk, self.config.reduction)), self.config
-        t = {"se": red((z1 - apply_matrix(A, z0) - apply_matrix(B, V[:, :, :-1])) ** 2, pair),
-             "sl_dyn": red((z1 - apply_matrix(A_cl, z0)) ** 2, pair),
-             "sl_imit": red((VL - KZ) ** 2, mask),
-             "re": red((X - self.decode(Z)) ** 2, mask),
-             "u_imit": red((UL - self.alpha(X, KZ)) ** 2, mask)}
-        t["total"] = (c.c1 * t["se"] + c.c2 * (t["sl_dyn"] + t["sl_imit"]) + c.c3 * c.alpha_rec * t["re"]
-                      + c.c4 * t["u_imit"])
+        t = {
+            "se": red((z1 - apply_matrix(A, z0) - apply_matrix(B, V[:, :, :-1])) ** 2, pair),
+            "sl_dyn": red((z1 - apply_matrix(A_cl, z0)) ** 2, pair),
+            "sl_imit": red((VL - KZ) ** 2, mask),
+            "re": red((X - self.decode(Z)) ** 2, mask),
+            "u_imit": red((UL - self.alpha(X, KZ)) ** 2, mask),
+        }
+        t["total"] = (
+            c.c1 * t["se"] + c.c2 * (t["sl_dyn"] + t["sl_imit"]) + c.c3 * c.alpha_rec * t["re"] + c.c4 * t["u_imit"]
+        )
         return t
 
-    def loss(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U: torch.Tensor | None = None,
-             U_label: torch.Tensor | None = None) -> torch.Tensor:
+    def loss(
+        self,
+        X: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        *,
+        U: torch.Tensor | None = None,
+        U_label: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Scalar total loss summed over models (see loss_terms)."""
         return self.loss_terms(X, mask, U=U, U_label=U_label)["total"].sum()
 

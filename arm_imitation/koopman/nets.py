@@ -27,8 +27,14 @@ def make_generators(seeds: Sequence[int]) -> list[torch.Generator]:
     return gens
 
 
-def batched_uniform(shape: Sequence[int], low: float, high: float, generators: Sequence[torch.Generator] | None,
-                    n_models: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+def batched_uniform(
+    shape: Sequence[int],
+    low: float,
+    high: float,
+    generators: Sequence[torch.Generator] | None,
+    n_models: int,
+    dtype: torch.dtype = torch.float64,
+) -> torch.Tensor:
     """(n_models, *shape) uniform in [low, high); slice e drawn from ``generators[e]`` (global RNG if None)."""
     if generators is None:
         return torch.empty(n_models, *shape, dtype=dtype).uniform_(low, high)
@@ -45,8 +51,15 @@ class BatchedMLP(nn.Module):
     RNG, or from ``generators`` (one per model) when given.
     """
 
-    def __init__(self, n_models: int, sizes: Sequence[int], activation: str = "relu",
-                 dtype: torch.dtype = torch.float64, *, generators: Sequence[torch.Generator] | None = None):
+    def __init__(
+        self,
+        n_models: int,
+        sizes: Sequence[int],
+        activation: str = "relu",
+        dtype: torch.dtype = torch.float64,
+        *,
+        generators: Sequence[torch.Generator] | None = None,
+    ):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"unknown activation {activation!r}; valid: {sorted(ACTIVATIONS)}")
@@ -58,7 +71,9 @@ class BatchedMLP(nn.Module):
         self.biases = nn.ParameterList()
         for d_in, d_out in zip(self.sizes[:-1], self.sizes[1:]):
             bound = 1.0 / math.sqrt(d_in)
-            self.weights.append(nn.Parameter(batched_uniform((d_in, d_out), -bound, bound, generators, n_models, dtype)))
+            self.weights.append(
+                nn.Parameter(batched_uniform((d_in, d_out), -bound, bound, generators, n_models, dtype))
+            )
             self.biases.append(nn.Parameter(batched_uniform((1, d_out), -bound, bound, generators, n_models, dtype)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -45,8 +45,9 @@ def apply_matrix(A: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     return (flat @ A.transpose(-1, -2)).reshape(*z.shape[:-1], A.shape[-2])
 
 
-def check_trajectories(X: torch.Tensor, mask: torch.Tensor | None, n_models: int, n_x: int,
-                       name: str = "X") -> tuple[torch.Tensor, torch.Tensor]:
+def check_trajectories(
+    X: torch.Tensor, mask: torch.Tensor | None, n_models: int, n_x: int, name: str = "X"
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Validate (E, B, T, n_x) trajectories and an (E, B, T) bool mask (None = all valid).
 
     A trajectory's first sample (t = 0) must be valid if any sample is; padded samples are replaced
@@ -66,4 +67,3 @@ def check_trajectories(X: torch.Tensor, mask: torch.Tensor | None, n_models: int
     if not bool(torch.isfinite(Xc).all()):
         raise DataShapeError(f"{name} has non-finite values at valid (mask True) samples")
     return Xc, mask
-

@@ -67,14 +67,18 @@ class SOCConfig:
         if not (0 < self.c_max <= 1 and 0 < self.s_min < 1):
             raise ConfigError(f"need 0 < c_max <= 1 and 0 < s_min < 1, got {self.c_max}, {self.s_min}")
         if not (self.iters >= 1 and self.tol >= 0 and self.patience >= 1 and self.ridge >= 0):
-            raise ConfigError(f"need iters >= 1, tol >= 0, patience >= 1, ridge >= 0; got "
-                              f"{self.iters}, {self.tol}, {self.patience}, {self.ridge}")
+            raise ConfigError(
+                f"need iters >= 1, tol >= 0, patience >= 1, ridge >= 0; got "
+                f"{self.iters}, {self.tol}, {self.patience}, {self.ridge}"
+            )
 
     def monomials(self) -> list[tuple[int, ...]]:
         """Index tuples of the poly lifting's monomials of degree 2..degree ([] for "state")."""
         if self.lifting == "state":
             return []
-        return [c for k in range(2, self.degree + 1) for c in itertools.combinations_with_replacement(range(self.n_x), k)]
+        return [
+            c for k in range(2, self.degree + 1) for c in itertools.combinations_with_replacement(range(self.n_x), k)
+        ]
 
     @property
     def n_z(self) -> int:
@@ -140,8 +144,9 @@ class SOC(Autonomous, nn.Module):
         """(E, N, N) state matrix S⁻¹ O C S."""
         return soc_matrix(self.S, self.O, self.C)
 
-    def loss_terms(self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
-                   ) -> dict[str, torch.Tensor]:
+    def loss_terms(
+        self, X: torch.Tensor, mask: torch.Tensor | None = None, *, U=None, U_label=None
+    ) -> dict[str, torch.Tensor]:
         """{"pred": Σ_b mean_t |z_{t+1} − A z_t|², "total": same}, each (E,). X (E, B, T, n_x)."""
         if U is not None or U_label is not None:
             raise DataShapeError("SOC is autonomous: loss() takes no inputs U / U_label")
@@ -170,8 +175,11 @@ class SOC(Autonomous, nn.Module):
             return c - 2.0 * (A * H).sum((-1, -2)) + ((A @ G) * A).sum((-1, -2))
 
         U, s, Vh = torch.linalg.svd(least_squares_A(Z0, Z1, self.config.ridge))  # polar: A = (U Vh)(Vh^T s Vh)
-        x = self.project(torch.eye(G.shape[-1], dtype=G.dtype).expand_as(G).clone(), U @ Vh,
-                         (Vh.transpose(-1, -2) * s.unsqueeze(-2)) @ Vh)
+        x = self.project(
+            torch.eye(G.shape[-1], dtype=G.dtype).expand_as(G).clone(),
+            U @ Vh,
+            (Vh.transpose(-1, -2) * s.unsqueeze(-2)) @ Vh,
+        )
         fx = objective(x)
         y, t = x, torch.ones_like(fx)
         step = 1.0 / torch.linalg.eigvalsh(G)[..., -1].clamp(min=1e-300)
@@ -205,7 +213,7 @@ class SOC(Autonomous, nn.Module):
         old, new = hist[-1 - k], hist[-1]
         return bool(((old - new) <= self.config.tol * old.abs().clamp(min=1e-300)).all())
 
-    def subset(self, indices: Sequence[int]) -> "SOC":
+    def subset(self, indices: Sequence[int]) -> SOC:
         """New SOC holding copies of models ``indices``."""
         if not indices or not all(0 <= int(i) < self.n_models for i in indices):
             raise DataShapeError(f"indices must be non-empty and in [0, {self.n_models}), got {list(indices)}")
@@ -216,7 +224,7 @@ class SOC(Autonomous, nn.Module):
         return new
 
     def certificate(self) -> dict:
-        """Spectral radius per model (≤ c_max by construction) and a Lyapunov certificate where ρ < 1. (see certificate.py)"""
+        """Spectral radius per model (≤ c_max by construction), Lyapunov certificate where ρ < 1."""
         from .certificate import certificate
 
         return certificate(self)

@@ -25,9 +25,9 @@ def S_from_gain(A_cl: torch.Tensor, B: torch.Tensor, K: torch.Tensor) -> torch.T
     return Bt @ A_cl - Bt @ B @ K
 
 
-def stabilizable_triple(L: torch.Tensor, R: torch.Tensor, B: torch.Tensor, G: torch.Tensor,
-                        eps: float = DEFAULT_EPS, *, gain: str = "S"
-                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def stabilizable_triple(
+    L: torch.Tensor, R: torch.Tensor, B: torch.Tensor, G: torch.Tensor, eps: float = DEFAULT_EPS, *, gain: str = "S"
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stabilizable (A, B) with its stabilising gain.
 
     Args:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import torch
@@ -45,8 +44,9 @@ def tensors_to_bytes(tensors: dict[str, torch.Tensor]) -> bytes:
 
 def manifest(tensors: dict[str, torch.Tensor]) -> dict:
     """{name: {"shape": [...], "dtype": "float64"}} for a tensor dict."""
-    return {k: {"shape": list(v.shape), "dtype": str(v.dtype).replace("torch.", "")}
-            for k, v in sorted(tensors.items())}
+    return {
+        k: {"shape": list(v.shape), "dtype": str(v.dtype).replace("torch.", "")} for k, v in sorted(tensors.items())
+    }
 
 
 def _read(path: Path, what: str) -> bytes:
@@ -72,8 +72,10 @@ def _tensors_checked(path: Path, expected_sha: str, expected_manifest: dict | No
     data = _read(path, what)
     got = sha256_bytes(data)
     if got != expected_sha:
-        raise CheckpointError(f"{path} was modified or corrupted: its SHA-256 {got[:16]}… does not match "
-                              f"the {expected_sha[:16]}… recorded at save time; refusing to load it")
+        raise CheckpointError(
+            f"{path} was modified or corrupted: its SHA-256 {got[:16]}… does not match "
+            f"the {expected_sha[:16]}… recorded at save time; refusing to load it"
+        )
     try:
         tensors = st_load(data)
     except Exception as exc:  # safetensors raises its own error types
@@ -88,8 +90,14 @@ def save_policy(run_dir: str | Path, tensors: dict[str, torch.Tensor], config: d
     run_dir = Path(run_dir)
     data = tensors_to_bytes(tensors)
     atomic_write_bytes(run_dir / WEIGHTS_FILE, data)
-    full = dict(config, schema_version=SCHEMA_VERSION, kind=KIND, weights_file=WEIGHTS_FILE,
-                weights_sha256=sha256_bytes(data), tensors=manifest(tensors))
+    full = dict(
+        config,
+        schema_version=SCHEMA_VERSION,
+        kind=KIND,
+        weights_file=WEIGHTS_FILE,
+        weights_sha256=sha256_bytes(data),
+        tensors=manifest(tensors),
+    )
     atomic_write_json(run_dir / CONFIG_FILE, full)
     return full
 
@@ -118,19 +126,23 @@ def load_policy_files(run_dir: str | Path, expected: dict | None = None) -> tupl
     run_dir = Path(run_dir)
     cfg = read_json(run_dir / CONFIG_FILE)
     if cfg.get("kind") != KIND:
-        raise CheckpointError(f"{run_dir / CONFIG_FILE} is not an arm_imitation policy config "
-                              f"(kind={cfg.get('kind')!r})")
+        raise CheckpointError(
+            f"{run_dir / CONFIG_FILE} is not an arm_imitation policy config (kind={cfg.get('kind')!r})"
+        )
     if cfg.get("schema_version") != SCHEMA_VERSION:
-        raise CheckpointError(f"{run_dir}: checkpoint schema version {cfg.get('schema_version')!r} is not "
-                              f"supported (this version reads {SCHEMA_VERSION}); retrain the policy")
+        raise CheckpointError(
+            f"{run_dir}: checkpoint schema version {cfg.get('schema_version')!r} is not "
+            f"supported (this version reads {SCHEMA_VERSION}); retrain the policy"
+        )
     for key in ("weights_sha256", "tensors", "method"):
         if key not in cfg:
             raise CheckpointError(f"{run_dir / CONFIG_FILE} lacks {key!r}; the checkpoint is incomplete")
     bad = config_mismatches(cfg, expected or {})
     if bad:
         raise CheckpointError(f"{run_dir}: checkpoint does not match what was asked for: " + "; ".join(bad))
-    tensors = _tensors_checked(run_dir / cfg.get("weights_file", WEIGHTS_FILE), cfg["weights_sha256"],
-                               cfg["tensors"], "policy weights")
+    tensors = _tensors_checked(
+        run_dir / cfg.get("weights_file", WEIGHTS_FILE), cfg["weights_sha256"], cfg["tensors"], "policy weights"
+    )
     return cfg, tensors
 
 
@@ -139,8 +151,10 @@ def save_resume(run_dir: str | Path, tensors: dict[str, torch.Tensor], state: di
     run_dir = Path(run_dir)
     data = tensors_to_bytes(tensors)
     atomic_write_bytes(run_dir / RESUME_WEIGHTS, data)
-    atomic_write_json(run_dir / RESUME_FILE, dict(state, schema_version=SCHEMA_VERSION,
-                                                   tensors_sha256=sha256_bytes(data), tensors=manifest(tensors)))
+    atomic_write_json(
+        run_dir / RESUME_FILE,
+        dict(state, schema_version=SCHEMA_VERSION, tensors_sha256=sha256_bytes(data), tensors=manifest(tensors)),
+    )
 
 
 def load_resume(run_dir: str | Path) -> tuple[dict, dict]:
@@ -148,8 +162,11 @@ def load_resume(run_dir: str | Path) -> tuple[dict, dict]:
     run_dir = Path(run_dir)
     state = read_json(run_dir / RESUME_FILE, "resume state")
     if state.get("schema_version") != SCHEMA_VERSION:
-        raise CheckpointError(f"{run_dir / RESUME_FILE}: schema version {state.get('schema_version')!r} "
-                              f"is not supported (expected {SCHEMA_VERSION})")
-    tensors = _tensors_checked(run_dir / RESUME_WEIGHTS, state.get("tensors_sha256", ""), state.get("tensors"),
-                               "resume state")
+        raise CheckpointError(
+            f"{run_dir / RESUME_FILE}: schema version {state.get('schema_version')!r} "
+            f"is not supported (expected {SCHEMA_VERSION})"
+        )
+    tensors = _tensors_checked(
+        run_dir / RESUME_WEIGHTS, state.get("tensors_sha256", ""), state.get("tensors"), "resume state"
+    )
     return state, tensors

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from arm_imitation import __version__
-from arm_imitation.learn.dataset import STATE_SPACES, DemoData
 from arm_imitation.errors import ConfigError
+from arm_imitation.learn.dataset import STATE_SPACES, DemoData
 from arm_imitation.learn.loop import LoopConfig
 
 ALPHAS = ("coupling", "linear")
@@ -49,9 +49,14 @@ class TrainSettings:
     stop_after: int | None = None
 
     def __post_init__(self) -> None:
-        for name, value, valid in (("method", self.method, ("m2", "bc")), ("alpha", self.alpha, ALPHAS),
-                                   ("state", self.state, STATE_SPACES), ("decoder", self.decoder, DECODERS),
-                                   ("s_mode", self.s_mode, S_MODES), ("init", self.init, ("ls", "random"))):
+        for name, value, valid in (
+            ("method", self.method, ("m2", "bc")),
+            ("alpha", self.alpha, ALPHAS),
+            ("state", self.state, STATE_SPACES),
+            ("decoder", self.decoder, DECODERS),
+            ("s_mode", self.s_mode, S_MODES),
+            ("init", self.init, ("ls", "random")),
+        ):
             if value not in valid:
                 raise ConfigError(f"unknown {name} {value!r}; valid: {list(valid)}")
         if len(self.c) != 4 or min(self.c) < 0:
@@ -63,8 +68,15 @@ class TrainSettings:
         self.loop_config()  # validates lr, max_iters, patience, min_delta
 
     def loop_config(self) -> LoopConfig:
-        return LoopConfig(lr=self.lr, max_iters=self.max_iters, patience=self.patience, min_delta=self.min_delta,
-                          warmup=self.warmup, stop_after=self.stop_after, progress=self.progress)
+        return LoopConfig(
+            lr=self.lr,
+            max_iters=self.max_iters,
+            patience=self.patience,
+            min_delta=self.min_delta,
+            warmup=self.warmup,
+            stop_after=self.stop_after,
+            progress=self.progress,
+        )
 
     def default_name(self, shape: str) -> str:
         tag = self.method if self.method == "bc" else f"{self.method}_{self.alpha}"
@@ -76,12 +88,36 @@ def model_fields(s: TrainSettings) -> dict:
     if s.method == "bc":
         return {"n_x": 4, "n_u": 2, "hidden": [20, 20], "activation": "tanh", "n_models": 1, "seed": s.seed}
     c1, c2, c3, c4 = s.c
-    alpha = {"kind": s.alpha, "hidden": [20, 20], "activation": "tanh", "s_max": s.s_max, "s_mode": s.s_mode,
-             "anchored": True, "use_u_eq": bool(s.linear_offset)}
-    return {"n_models": 1, "n_x": 4, "n_u": 2, "n_z": s.n_z, "hidden": [50, 50], "activation": "relu",
-            "eps": 1e-8, "alpha_rec": 1e3, "decoder": s.decoder, "anchor_decoder": True, "init_range": [0.0, 1.0],
-            "seed": s.seed, "gain": "S", "alpha": alpha, "c1": c1, "c2": c2, "c3": c3, "c4": c4,
-            "reduction": "mean"}
+    alpha = {
+        "kind": s.alpha,
+        "hidden": [20, 20],
+        "activation": "tanh",
+        "s_max": s.s_max,
+        "s_mode": s.s_mode,
+        "anchored": True,
+        "use_u_eq": bool(s.linear_offset),
+    }
+    return {
+        "n_models": 1,
+        "n_x": 4,
+        "n_u": 2,
+        "n_z": s.n_z,
+        "hidden": [50, 50],
+        "activation": "relu",
+        "eps": 1e-8,
+        "alpha_rec": 1e3,
+        "decoder": s.decoder,
+        "anchor_decoder": True,
+        "init_range": [0.0, 1.0],
+        "seed": s.seed,
+        "gain": "S",
+        "alpha": alpha,
+        "c1": c1,
+        "c2": c2,
+        "c3": c3,
+        "c4": c4,
+        "reduction": "mean",
+    }
 
 
 def make_run_config(s: TrainSettings, data: DemoData) -> dict:
@@ -94,17 +130,31 @@ def make_run_config(s: TrainSettings, data: DemoData) -> dict:
         "decoder": s.decoder if s.method == "m2" else None,
         "dims": {"n_x": 4, "n_u": 2, "n_z": s.n_z if s.method == "m2" else None},
         "model": model_fields(s),
-        "hyper": {"lr": s.lr, "max_iters": s.max_iters, "patience": s.patience, "min_delta": s.min_delta,
-                  "warmup": s.warmup, "seed": s.seed, "threads": s.threads, "optimizer": "adam", "batch": "full",
-                  "init": s.init},
+        "hyper": {
+            "lr": s.lr,
+            "max_iters": s.max_iters,
+            "patience": s.patience,
+            "min_delta": s.min_delta,
+            "warmup": s.warmup,
+            "seed": s.seed,
+            "threads": s.threads,
+            "optimizer": "adam",
+            "batch": "full",
+            "init": s.init,
+        },
         "normalization": data.norm.to_dict(),
         "u_eq": data.u_eq.tolist(),
         "u_eq_n": (data.u_eq / data.norm.u_scale).tolist(),
         "plant": data.plant.to_dict(),
-        "data": {"demo_dir": str(Path(s.demo_dir).resolve()), "fingerprint": data.fingerprint, "files": data.files,
-                 "train_demos": list(data.train_demos),
-                 "holdout": list(data.holdout), "n_train_samples": int(sum(len(e["x"]) for e in data.train_episodes)),
-                 "n_train_episodes": len(data.train_episodes)},
+        "data": {
+            "demo_dir": str(Path(s.demo_dir).resolve()),
+            "fingerprint": data.fingerprint,
+            "files": data.files,
+            "train_demos": list(data.train_demos),
+            "holdout": list(data.holdout),
+            "n_train_samples": int(sum(len(e["x"]) for e in data.train_episodes)),
+            "n_train_episodes": len(data.train_episodes),
+        },
         "package_version": __version__,
     }
 

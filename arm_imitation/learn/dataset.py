@@ -21,8 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation.errors import ConfigError, McapReadError
-from arm_imitation.task.state import (STATE_SPACES, fit_task_map, state_from_joints,  # noqa: F401 (re-exported)
-                                         task_map_from_mjcf)
+from arm_imitation.task.state import (
+    STATE_SPACES,
+    state_from_joints,  # noqa: F401 (re-exported)
+    task_map_from_mjcf,
+)
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,7 @@ class Normalizer:
         return {"x_scale": self.x_scale.tolist(), "u_scale": self.u_scale.tolist()}
 
     @staticmethod
-    def from_dict(d: dict) -> "Normalizer":
+    def from_dict(d: dict) -> Normalizer:
         return Normalizer(np.asarray(d["x_scale"], dtype=np.float64), np.asarray(d["u_scale"], dtype=np.float64))
 
 
@@ -126,13 +129,16 @@ class DemoData:
 def plant_from_metadata(meta: dict, task_map: np.ndarray) -> Plant:
     """Plant facts from one file's metadata dict (McapReadError naming a missing key)."""
     try:
-        return Plant(shape=str(meta["shape"]), variant=str(meta["variant"]),
-                     joint_names=tuple(str(j) for j in meta["joint_names"]),
-                     q_goal=tuple(float(v) for v in meta["q_goal"]),
-                     goal_xy=tuple(float(v) for v in meta["goal_xy"]),
-                     task_map=tuple(tuple(float(v) for v in row) for row in task_map),
-                     torque_limits=tuple(float(v) for v in meta["torque_limits"]),
-                     control_period=float(meta["control_period"]))
+        return Plant(
+            shape=str(meta["shape"]),
+            variant=str(meta["variant"]),
+            joint_names=tuple(str(j) for j in meta["joint_names"]),
+            q_goal=tuple(float(v) for v in meta["q_goal"]),
+            goal_xy=tuple(float(v) for v in meta["goal_xy"]),
+            task_map=tuple(tuple(float(v) for v in row) for row in task_map),
+            torque_limits=tuple(float(v) for v in meta["torque_limits"]),
+            control_period=float(meta["control_period"]),
+        )
     except KeyError as exc:
         raise McapReadError(f"demo metadata lacks key {exc.args[0]!r}; has: {sorted(meta)}") from None
 
@@ -155,8 +161,13 @@ def _episode(rec, plant: Plant, space: str) -> dict:
     if x.shape[0] < 2:
         raise McapReadError(f"demo {meta.get('demo_index')} episode {meta.get('episode')!r} has < 2 samples")
     k = int(meta["demo_index"])
-    return {"x": x, "u": np.asarray(rec.tau, dtype=np.float64),
-            "u_expert": np.asarray(rec.tau_expert, dtype=np.float64), "demo": k, "clean": clean}
+    return {
+        "x": x,
+        "u": np.asarray(rec.tau, dtype=np.float64),
+        "u_expert": np.asarray(rec.tau_expert, dtype=np.float64),
+        "demo": k,
+        "clean": clean,
+    }
 
 
 def transitions(episodes: list[dict], n: int = 4, m: int = 2) -> Transitions:
@@ -165,13 +176,17 @@ def transitions(episodes: list[dict], n: int = 4, m: int = 2) -> Transitions:
         empty = np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, m)), np.zeros((0, m))
         return Transitions(*empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool))
     cat = lambda key, sl: np.concatenate([e[key][sl] for e in episodes])  # noqa: E731
-    return Transitions(x=cat("x", slice(0, -1)), x_next=cat("x", slice(1, None)), u=cat("u", slice(0, -1)),
-                       u_expert=cat("u_expert", slice(0, -1)),
-                       demo=np.concatenate([np.full(len(e["x"]) - 1, e["demo"]) for e in episodes]),
-                       clean=np.concatenate([np.full(len(e["x"]) - 1, e["clean"]) for e in episodes]))
+    return Transitions(
+        x=cat("x", slice(0, -1)),
+        x_next=cat("x", slice(1, None)),
+        u=cat("u", slice(0, -1)),
+        u_expert=cat("u_expert", slice(0, -1)),
+        demo=np.concatenate([np.full(len(e["x"]) - 1, e["demo"]) for e in episodes]),
+        clean=np.concatenate([np.full(len(e["x"]) - 1, e["clean"]) for e in episodes]),
+    )
 
 
-def padded(episodes: list[dict], norm: "Normalizer", layout: str = "concat") -> dict[str, np.ndarray]:
+def padded(episodes: list[dict], norm: Normalizer, layout: str = "concat") -> dict[str, np.ndarray]:
     """Normalised trajectories for the models' (B, T, ·) + mask interface.
 
     layout "concat" (default, no padding waste): B = 1, all episodes end to end with one masked-out
@@ -187,13 +202,17 @@ def padded(episodes: list[dict], norm: "Normalizer", layout: str = "concat") -> 
     else:
         rows, T = [(i, 0) for i in range(len(lens))], max(lens)
     B, n, m = max(r for r, _ in rows) + 1, episodes[0]["x"].shape[1], episodes[0]["u"].shape[1]
-    out = {"X": np.zeros((B, T, n)), "U": np.zeros((B, T, m)), "U_label": np.zeros((B, T, m)),
-           "mask": np.zeros((B, T), dtype=bool)}
+    out = {
+        "X": np.zeros((B, T, n)),
+        "U": np.zeros((B, T, m)),
+        "U_label": np.zeros((B, T, m)),
+        "mask": np.zeros((B, T), dtype=bool),
+    }
     for (b, s), e, k in zip(rows, episodes, lens):
-        out["X"][b, s:s + k] = e["x"] / norm.x_scale
-        out["U"][b, s:s + k] = e["u"] / norm.u_scale
-        out["U_label"][b, s:s + k] = e["u_expert"] / norm.u_scale
-        out["mask"][b, s:s + k] = True
+        out["X"][b, s : s + k] = e["x"] / norm.x_scale
+        out["U"][b, s : s + k] = e["u"] / norm.u_scale
+        out["U_label"][b, s : s + k] = e["u_expert"] / norm.u_scale
+        out["mask"][b, s : s + k] = True
     return out
 
 
@@ -206,9 +225,11 @@ def estimate_u_eq(records, plant: Plant, cfg: DatasetConfig) -> np.ndarray:
         picked.append(np.asarray(rec.tau_expert, dtype=np.float64)[ok])
     settled = np.concatenate(picked) if picked else np.zeros((0, 2))
     if settled.shape[0] < cfg.min_settled:
-        raise ConfigError(f"only {settled.shape[0]} training samples settled at the goal (|q-q_goal| < "
-                          f"{cfg.settle_q_tol} rad, |qd| < {cfg.settle_qd_tol} rad/s); need {cfg.min_settled} "
-                          "to estimate the holding torque u_eq: record demos with settling time")
+        raise ConfigError(
+            f"only {settled.shape[0]} training samples settled at the goal (|q-q_goal| < "
+            f"{cfg.settle_q_tol} rad, |qd| < {cfg.settle_qd_tol} rad/s); need {cfg.min_settled} "
+            "to estimate the holding torque u_eq: record demos with settling time"
+        )
     return settled.mean(axis=0)
 
 
@@ -216,8 +237,10 @@ def _scales(t: Transitions) -> Normalizer:
     xs = np.max(np.abs(np.concatenate([t.x, t.x_next])), axis=0)
     us = np.max(np.abs(np.concatenate([t.u, t.u_expert])), axis=0)
     if np.any(xs <= 0) or np.any(us <= 0):
-        raise ConfigError(f"a state or torque dimension is identically zero in the training data "
-                          f"(x max |.| = {xs.tolist()}, u max |.| = {us.tolist()})")
+        raise ConfigError(
+            f"a state or torque dimension is identically zero in the training data "
+            f"(x max |.| = {xs.tolist()}, u max |.| = {us.tolist()})"
+        )
     return Normalizer(xs, us)
 
 
@@ -259,10 +282,20 @@ def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, 
     held_eps = [_episode(r, plant, cfg.state) for r in held_recs]
     train = transitions(train_eps)
     train_demos = tuple(sorted({int(r.metadata["demo_index"]) for r in train_recs}))
-    return DemoData(train=train, heldout=transitions(held_eps), train_episodes=train_eps, heldout_episodes=held_eps,
-                    norm=_scales(train), u_eq=estimate_u_eq(train_recs, plant, cfg),
-                    plant=plant, state=cfg.state, train_demos=train_demos, holdout=holdout,
-                    files=files or [], fingerprint=fingerprint)
+    return DemoData(
+        train=train,
+        heldout=transitions(held_eps),
+        train_episodes=train_eps,
+        heldout_episodes=held_eps,
+        norm=_scales(train),
+        u_eq=estimate_u_eq(train_recs, plant, cfg),
+        plant=plant,
+        state=cfg.state,
+        train_demos=train_demos,
+        holdout=holdout,
+        files=files or [],
+        fingerprint=fingerprint,
+    )
 
 
 def load_dataset(demo_dir: str | Path, cfg: DatasetConfig) -> DemoData:

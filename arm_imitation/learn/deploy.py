@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from arm_imitation.learn.dataset import state_from_joints
 from arm_imitation.errors import CheckpointError, DataShapeError
+from arm_imitation.learn.dataset import state_from_joints
 
 ACT = {"tanh": np.tanh, "relu": lambda a: np.maximum(a, 0.0)}
 
@@ -30,7 +30,7 @@ class NumpyMLP:
     activation: str
 
     @staticmethod
-    def from_batched(net, index: int = 0) -> "NumpyMLP":
+    def from_batched(net, index: int = 0) -> NumpyMLP:
         ws = tuple(np.ascontiguousarray(w.detach()[index].numpy()) for w in net.weights)
         bs = tuple(np.ascontiguousarray(b.detach()[index, 0].numpy()) for b in net.biases)
         return NumpyMLP(ws, bs, net.activation)
@@ -131,8 +131,8 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
     weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
     with the torch model on random states (refuse if they differ by > 1e-9 relative).
     """
-    from arm_imitation.learn.policies import m2 as methods
     from arm_imitation.learn.checkpoint import load_policy_files, read_json
+    from arm_imitation.learn.policies import m2 as methods
 
     run_dir = Path(run_dir)
     config, tensors = load_policy_files(run_dir, expected)
@@ -145,6 +145,8 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
         cert = read_json(run_dir / "certificate.json", "certificate")
         K_cert = np.asarray(cert.get("K", []), dtype=np.float64)
         if K_cert.shape != fast.K.shape or not np.allclose(K_cert, fast.K, rtol=1e-12, atol=1e-14):
-            raise CheckpointError(f"{run_dir / 'certificate.json'} does not belong to this checkpoint (its K "
-                                  "differs from the weights' K); retrain or remove it")
+            raise CheckpointError(
+                f"{run_dir / 'certificate.json'} does not belong to this checkpoint (its K "
+                "differs from the weights' K); retrain or remove it"
+            )
     return Policy(config, fast, cert)

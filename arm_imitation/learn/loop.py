@@ -42,11 +42,19 @@ class LoopConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if not (self.lr > 0 and self.max_iters >= 1 and self.patience >= 0 and self.min_delta >= 0
-                and self.log_every >= 1 and self.warmup >= 0):
-            raise ConfigError(f"need lr > 0, max_iters >= 1, patience >= 0, min_delta >= 0, log_every >= 1; "
-                              f"got lr={self.lr}, max_iters={self.max_iters}, patience={self.patience}, "
-                              f"min_delta={self.min_delta}, log_every={self.log_every}")
+        if not (
+            self.lr > 0
+            and self.max_iters >= 1
+            and self.patience >= 0
+            and self.min_delta >= 0
+            and self.log_every >= 1
+            and self.warmup >= 0
+        ):
+            raise ConfigError(
+                f"need lr > 0, max_iters >= 1, patience >= 0, min_delta >= 0, log_every >= 1; "
+                f"got lr={self.lr}, max_iters={self.max_iters}, patience={self.patience}, "
+                f"min_delta={self.min_delta}, log_every={self.log_every}"
+            )
 
 
 @dataclass
@@ -67,10 +75,17 @@ class LoopState:
         return d
 
     @staticmethod
-    def from_dict(d: dict) -> "LoopState":
+    def from_dict(d: dict) -> LoopState:
         best = math.inf if d.get("best") is None else float(d["best"])
-        return LoopState(int(d["step"]), best, int(d["since_best"]), str(d["status"]),
-                         float(d["elapsed_s"]), float(d.get("cpu_s", 0.0)), list(d["history"]))
+        return LoopState(
+            int(d["step"]),
+            best,
+            int(d["since_best"]),
+            str(d["status"]),
+            float(d["elapsed_s"]),
+            float(d.get("cpu_s", 0.0)),
+            list(d["history"]),
+        )
 
 
 class StopFlag:
@@ -91,6 +106,7 @@ class StopFlag:
 @contextmanager
 def interrupt_handlers(flag: StopFlag):
     """SIGINT/SIGTERM set ``flag`` (a second signal aborts at once); previous handlers restored after."""
+
     def handler(signum, _frame):
         if flag.is_set():
             raise KeyboardInterrupt
@@ -123,7 +139,7 @@ def snapshot(model: torch.nn.Module, opt: torch.optim.Optimizer) -> tuple[dict[s
 
 def restore(model: torch.nn.Module, opt: torch.optim.Optimizer, tensors: dict, meta: dict) -> None:
     """Inverse of :func:`snapshot` (CheckpointError when the tensors do not fit this model)."""
-    model_sd = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    model_sd = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     try:
         model.load_state_dict(model_sd, strict=True)
     except RuntimeError as exc:
@@ -154,8 +170,14 @@ def _plateau(state: LoopState, total: float, cfg: LoopConfig) -> bool:
     return cfg.patience > 0 and state.since_best >= cfg.patience
 
 
-def run(model: torch.nn.Module, opt: torch.optim.Optimizer, loss_fn: Callable[[], dict[str, torch.Tensor]],
-        state: LoopState, cfg: LoopConfig, flag: StopFlag | None = None) -> LoopState:
+def run(
+    model: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    loss_fn: Callable[[], dict[str, torch.Tensor]],
+    state: LoopState,
+    cfg: LoopConfig,
+    flag: StopFlag | None = None,
+) -> LoopState:
     """Iterate Adam on ``loss_fn()["total"].sum()`` until max_iters, a plateau, or an interrupt.
 
     loss_fn returns per-model loss terms (each (E,)), including "total". Mutates and returns state.
@@ -164,8 +186,7 @@ def run(model: torch.nn.Module, opt: torch.optim.Optimizer, loss_fn: Callable[[]
 
     flag = flag or StopFlag()
     start, t0, c0 = state.step, time.perf_counter(), time.process_time()
-    bar = tqdm(total=cfg.max_iters, initial=start, disable=not cfg.progress, unit="it", leave=False,
-               dynamic_ncols=True)
+    bar = tqdm(total=cfg.max_iters, initial=start, disable=not cfg.progress, unit="it", leave=False, dynamic_ncols=True)
     state.status = "running"
     if cfg.patience > 0 and state.since_best >= cfg.patience:  # resuming a run that had converged
         state.status = "converged"

@@ -14,14 +14,22 @@ def torque_errors(u_hat: np.ndarray, u: np.ndarray) -> dict:
     nse_dev: Σ|û − ũ|² / Σ|ũ − mean ũ|² (error relative to the torque's variation, not its offset).
     """
     if u.shape[0] == 0:
-        return {"n": 0, "rmse_nm": float("nan"), "rmse_per_joint_nm": [float("nan")] * 2,
-                "nse": float("nan"), "nse_dev": float("nan")}
+        return {
+            "n": 0,
+            "rmse_nm": float("nan"),
+            "rmse_per_joint_nm": [float("nan")] * 2,
+            "nse": float("nan"),
+            "nse_dev": float("nan"),
+        }
     err = u_hat - u
-    sq = float((err ** 2).sum())
-    return {"n": int(u.shape[0]), "rmse_nm": float(np.sqrt(sq / u.shape[0])),
-            "rmse_per_joint_nm": np.sqrt((err ** 2).mean(axis=0)).tolist(),
-            "nse": sq / float((u ** 2).sum()),
-            "nse_dev": sq / float(((u - u.mean(axis=0)) ** 2).sum())}
+    sq = float((err**2).sum())
+    return {
+        "n": int(u.shape[0]),
+        "rmse_nm": float(np.sqrt(sq / u.shape[0])),
+        "rmse_per_joint_nm": np.sqrt((err**2).mean(axis=0)).tolist(),
+        "nse": sq / float((u**2).sum()),
+        "nse_dev": sq / float(((u - u.mean(axis=0)) ** 2).sum()),
+    }
 
 
 def _split_scores(policy, t: Transitions) -> dict:

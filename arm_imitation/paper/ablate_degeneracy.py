@@ -19,13 +19,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-
-from arm_imitation.learn.policies import m2 as methods  # noqa: E402
 from arm_imitation.atomic import atomic_write_json  # noqa: E402
-from arm_imitation.learn.checkpoint import load_policy_files  # noqa: E402
-from arm_imitation.learn.dataset import DatasetConfig, load_dataset  # noqa: E402
-from arm_imitation.learn.config import TrainSettings  # noqa: E402
 from arm_imitation.cli.train_policy import train  # noqa: E402
+from arm_imitation.learn.checkpoint import load_policy_files  # noqa: E402
+from arm_imitation.learn.config import TrainSettings  # noqa: E402
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset  # noqa: E402
+from arm_imitation.learn.policies import m2 as methods  # noqa: E402
 
 VARIANTS = {  # name: (s_mode, s_max, c4)
     "paper: free s unbounded, c4=0": ("free", None, 0.0),
@@ -44,8 +43,11 @@ def gauge(run: Path, demo_dir: Path) -> dict:
     data = load_dataset(demo_dir, DatasetConfig(state=cfg["state_space"], holdout=tuple(cfg["data"]["holdout"])))
     x = torch.from_numpy(data.train.x / np.asarray(cfg["normalization"]["x_scale"]))[None]
     s, _ = model.alpha.scale_shift(x)
-    return {"B_norm": float(torch.linalg.matrix_norm(B[0], 2)), "K_norm": float(torch.linalg.matrix_norm(K[0], 2)),
-            "median_exp_s": float(torch.exp(s).median())}
+    return {
+        "B_norm": float(torch.linalg.matrix_norm(B[0], 2)),
+        "K_norm": float(torch.linalg.matrix_norm(K[0], 2)),
+        "median_exp_s": float(torch.exp(s).median()),
+    }
 
 
 def main() -> int:
@@ -59,24 +61,46 @@ def main() -> int:
     p.add_argument("--warmup", type=int, default=0)
     args = p.parse_args()
     rows = []
-    print(f"{'variant':32} {'iters':>5} {'train RMSE':>10} {'held RMSE':>9} {'|B|':>8} {'|K|':>8} "
-          f"{'med e^s':>8} {'sl_imit':>9} {'u_imit':>9}", flush=True)
+    print(
+        f"{'variant':32} {'iters':>5} {'train RMSE':>10} {'held RMSE':>9} {'|B|':>8} {'|K|':>8} "
+        f"{'med e^s':>8} {'sl_imit':>9} {'u_imit':>9}",
+        flush=True,
+    )
     for name, (s_mode, s_max, c4) in VARIANTS.items():
         out = args.out / name.split(":")[0].replace(" ", "_").replace("(", "").replace(")", "").replace("|", "")
-        s = TrainSettings(demo_dir=args.demos, out=out, s_mode=s_mode, s_max=s_max, c=(1.0, 1.0, 1.0, c4),
-                          max_iters=args.max_iters, patience=0, init=args.init, seed=args.seed, lr=args.lr,
-                          warmup=args.warmup, progress=False)
+        s = TrainSettings(
+            demo_dir=args.demos,
+            out=out,
+            s_mode=s_mode,
+            s_max=s_max,
+            c=(1.0, 1.0, 1.0, c4),
+            max_iters=args.max_iters,
+            patience=0,
+            init=args.init,
+            seed=args.seed,
+            lr=args.lr,
+            warmup=args.warmup,
+            progress=False,
+        )
         _, m = train(s, overwrite=True)
         g = gauge(out, args.demos)
         last = m["final_loss"]
-        row = {"variant": name, "iterations": m["iterations"],
-               "train_rmse_nm": m["imitation"]["train"]["all"]["rmse_nm"],
-               "heldout_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"], **g,
-               "sl_imit": last["sl_imit"], "u_imit": last["u_imit"]}
+        row = {
+            "variant": name,
+            "iterations": m["iterations"],
+            "train_rmse_nm": m["imitation"]["train"]["all"]["rmse_nm"],
+            "heldout_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"],
+            **g,
+            "sl_imit": last["sl_imit"],
+            "u_imit": last["u_imit"],
+        }
         rows.append(row)
-        print(f"{name:32} {row['iterations']:5d} {row['train_rmse_nm']:10.4f} {row['heldout_rmse_nm']:9.4f} "
-              f"{g['B_norm']:8.3g} {g['K_norm']:8.3g} {g['median_exp_s']:8.3g} {row['sl_imit']:9.3g} "
-              f"{row['u_imit']:9.3g}", flush=True)
+        print(
+            f"{name:32} {row['iterations']:5d} {row['train_rmse_nm']:10.4f} {row['heldout_rmse_nm']:9.4f} "
+            f"{g['B_norm']:8.3g} {g['K_norm']:8.3g} {g['median_exp_s']:8.3g} {row['sl_imit']:9.3g} "
+            f"{row['u_imit']:9.3g}",
+            flush=True,
+        )
     atomic_write_json(args.out / "ablation.json", rows)
     return 0
 

@@ -33,8 +33,10 @@ def nse_boxplots(records_by_method: Mapping[str, Sequence[dict]], clip: float = 
     for ax, key, label in zip(axes, ("nse", "train_nse"), ("(a) test NSE", "(b) training NSE")):
         data = [np.array([r[key] for r in records_by_method[m]]) for m in names]
         ax.boxplot([np.minimum(d, clip) for d in data], showfliers=True)
-        ax.set_xticks(range(1, len(names) + 1),
-                      [f"{m.upper()}\n(n={d.size}, >{clip:g}: {(d > clip).sum()})" for m, d in zip(names, data)])
+        ax.set_xticks(
+            range(1, len(names) + 1),
+            [f"{m.upper()}\n(n={d.size}, >{clip:g}: {(d > clip).sum()})" for m, d in zip(names, data)],
+        )
         ax.set_yscale("log")
         ax.set_ylabel("NSE")
         ax.set_title(label)
@@ -67,7 +69,7 @@ def rollout_panels(panels: Sequence[dict], ncols: int = 3) -> bytes:
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
-    for ax in axes.ravel()[len(panels):]:
+    for ax in axes.ravel()[len(panels) :]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=7, loc="best")
     return _png(fig)

@@ -25,7 +25,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -62,7 +62,9 @@ class Step:
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, help="output folder (default results/paper, or results/paper_quick with --quick)")
+    p.add_argument(
+        "--out", type=Path, help="output folder (default results/paper, or results/paper_quick with --quick)"
+    )
     p.add_argument("--only", nargs="+", metavar="STEP", help=f"run only these steps, of {list(STEPS)}")
     p.add_argument("--quick", action="store_true", help="every tool in its quick (smoke) mode")
     p.add_argument("--force", action="store_true", help="rerun commands whose output already exists")
@@ -91,43 +93,108 @@ def fig4ab_step(out: Path, quick: bool, epochs: int | None) -> Step:
     for m in ("skel", "lkis", "soc"):
         ep = ["--epochs", str(epochs)] if epochs else (["--epochs", "2000"] if m == "soc" and not quick else [])
         thr = ["--threads", "1"] if m == "soc" else []
-        cmds.append(Command(m, ("-m", "arm_imitation.paper.m1.benchmark", "--method", m, *extra, *ep, *thr, "--no-progress",
-                                "--out", _display(d / m)), d / m / "results.json"))
+        cmds.append(
+            Command(
+                m,
+                (
+                    "-m",
+                    "arm_imitation.paper.m1.benchmark",
+                    "--method",
+                    m,
+                    *extra,
+                    *ep,
+                    *thr,
+                    "--no-progress",
+                    "--out",
+                    _display(d / m),
+                ),
+                d / m / "results.json",
+            )
+        )
     runs = [a for m in ("skel", "lkis", "soc") for a in ("--run", f"{m}={_display(d / m)}")]
-    cmds.append(Command("compare", ("-m", "arm_imitation.paper.m1.compare", *runs, "--out", _display(d)), d / "comparison.json"))
-    return Step("fig4ab", "Fig. 4(a,b): open-loop LASA NSE, SKEL vs LKIS vs SOC", tuple(cmds),
-                ("fig4ab/comparison.md",), ("fig4ab/boxplot_nse.png",))
+    cmds.append(
+        Command("compare", ("-m", "arm_imitation.paper.m1.compare", *runs, "--out", _display(d)), d / "comparison.json")
+    )
+    return Step(
+        "fig4ab",
+        "Fig. 4(a,b): open-loop LASA NSE, SKEL vs LKIS vs SOC",
+        tuple(cmds),
+        ("fig4ab/comparison.md",),
+        ("fig4ab/boxplot_nse.png",),
+    )
 
 
 def fig3_step(out: Path, quick: bool, epochs: int | None) -> Step:
     d = out / "fig3"
-    argv = ("-m", "arm_imitation.paper.m1.fig3", *(["--quick"] if quick else []),
-            *(["--epochs", str(epochs)] if epochs else []), "--out", _display(d))
-    return Step("fig3", "Fig. 3: SKEL vs LKIS from perturbed starts", (Command("fig3", argv, d / "fig3.json"),),
-                ("fig3/fig3.md",), ("fig3/fig3_skel_vs_lkis.png",))
+    argv = (
+        "-m",
+        "arm_imitation.paper.m1.fig3",
+        *(["--quick"] if quick else []),
+        *(["--epochs", str(epochs)] if epochs else []),
+        "--out",
+        _display(d),
+    )
+    return Step(
+        "fig3",
+        "Fig. 3: SKEL vs LKIS from perturbed starts",
+        (Command("fig3", argv, d / "fig3.json"),),
+        ("fig3/fig3.md",),
+        ("fig3/fig3_skel_vs_lkis.png",),
+    )
 
 
 def fig4c_step(out: Path, quick: bool) -> Step:
     d = out / "fig4c_fig5"
-    argv = ("-m", "arm_imitation.paper.closed_loop.report", "--methods", *CLOSED_LOOP_METHODS, "--shapes", *CLOSED_LOOP_SHAPES,
-            "--variants", "vertical", "--folds", *CLOSED_LOOP_FOLDS, "--seeds", "0", "--workers", "2",
-            *(["--quick"] if quick else []), "--work", _display(d / "work"), "--out", _display(d))
-    return Step("fig4c_fig5", "Fig. 4(c) and Fig. 5: closed loop on the MuJoCo arm (M2 vs BC)",
-                (Command("closed_loop", argv, d / "results.json"),), ("fig4c_fig5/table.md",),
-                ("fig4c_fig5/fig4c_closed_loop_nse.png", "fig4c_fig5/fig5_trajectories.png"))
+    argv = (
+        "-m",
+        "arm_imitation.paper.closed_loop.report",
+        "--methods",
+        *CLOSED_LOOP_METHODS,
+        "--shapes",
+        *CLOSED_LOOP_SHAPES,
+        "--variants",
+        "vertical",
+        "--folds",
+        *CLOSED_LOOP_FOLDS,
+        "--seeds",
+        "0",
+        "--workers",
+        "2",
+        *(["--quick"] if quick else []),
+        "--work",
+        _display(d / "work"),
+        "--out",
+        _display(d),
+    )
+    return Step(
+        "fig4c_fig5",
+        "Fig. 4(c) and Fig. 5: closed loop on the MuJoCo arm (M2 vs BC)",
+        (Command("closed_loop", argv, d / "results.json"),),
+        ("fig4c_fig5/table.md",),
+        ("fig4c_fig5/fig4c_closed_loop_nse.png", "fig4c_fig5/fig5_trajectories.png"),
+    )
 
 
 def fig6_step(out: Path, quick: bool) -> Step:
     d = out / "fig6"
     argv = ("-m", "arm_imitation.paper.scalability_study", *(["--quick"] if quick else []), "--out", _display(d))
-    return Step("fig6", "Fig. 6: scalability vs LMI-constrained PGD", (Command("scalability", argv, d / "results.json"),),
-                (), ("fig6/scalability.png",))
+    return Step(
+        "fig6",
+        "Fig. 6: scalability vs LMI-constrained PGD",
+        (Command("scalability", argv, d / "results.json"),),
+        (),
+        ("fig6/scalability.png",),
+    )
 
 
 def plan(out: Path, quick: bool, epochs: int | None = None) -> dict[str, Step]:
     """Every step's commands for output folder ``out``."""
-    return {"fig4ab": fig4ab_step(out, quick, epochs), "fig3": fig3_step(out, quick, epochs),
-            "fig4c_fig5": fig4c_step(out, quick), "fig6": fig6_step(out, quick)}
+    return {
+        "fig4ab": fig4ab_step(out, quick, epochs),
+        "fig3": fig3_step(out, quick, epochs),
+        "fig4c_fig5": fig4c_step(out, quick),
+        "fig6": fig6_step(out, quick),
+    }
 
 
 def command_line(cmd: Command) -> str:
@@ -147,16 +214,29 @@ def run_step(step: Step, out: Path, force: bool) -> list[dict]:
         if cmd.marker.is_file() and not force:
             prev = old.get(cmd.label, {})
             entries.append({**prev, "label": cmd.label, "command": prev.get("command", line), "status": "skipped"})
-            print(f"[reproduce] {step.name}/{cmd.label}: skipped ({_display(cmd.marker)} exists; --force reruns)", flush=True)
+            print(
+                f"[reproduce] {step.name}/{cmd.label}: skipped ({_display(cmd.marker)} exists; --force reruns)",
+                flush=True,
+            )
             continue
         print(f"[reproduce] {step.name}/{cmd.label}: start: {line}", flush=True)
         t0 = time.perf_counter()
         rc = subprocess.run([sys.executable, *cmd.argv], cwd=ROOT).returncode
         wall = time.perf_counter() - t0
         ok = rc == 0 and cmd.marker.is_file()
-        entries.append({"label": cmd.label, "command": line, "status": "ran" if ok else "failed", "rc": rc,
-                        "wall_s": wall, "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
-        print(f"[reproduce] {step.name}/{cmd.label}: {'done' if ok else f'FAILED (rc {rc})'} in {wall:.1f} s", flush=True)
+        entries.append(
+            {
+                "label": cmd.label,
+                "command": line,
+                "status": "ran" if ok else "failed",
+                "rc": rc,
+                "wall_s": wall,
+                "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            }
+        )
+        print(
+            f"[reproduce] {step.name}/{cmd.label}: {'done' if ok else f'FAILED (rc {rc})'} in {wall:.1f} s", flush=True
+        )
         if not ok:
             break
     atomic_write_json(out / step.name / LOG, {e["label"]: e for e in entries})
@@ -174,11 +254,18 @@ def fig6_table(path: Path) -> str:
     lines = ["| method | log-log slope (all n) | slope (largest 3 n) | median seconds by n |", "|---|---|---|---|"]
     for m, fit in s["fits"].items():
         big = s["fits_largest_3_n"].get(m, {})
-        meds = ", ".join(f"{n}: {v:.3g}" for n, v in sorted(s["median_seconds"].get(m, {}).items(), key=lambda kv: int(kv[0])))
+        meds = ", ".join(
+            f"{n}: {v:.3g}" for n, v in sorted(s["median_seconds"].get(m, {}).items(), key=lambda kv: int(kv[0]))
+        )
         lines.append(f"| {m} | {fit['slope']:.3f} | {big.get('slope', float('nan')):.3f} | {meds} |")
     ratio = s.get("speed_ratio_at_largest_n")
-    lines += ["", f"Speed ratio PGD / ours at the largest n both converged (n = {s['largest_n_both_converged']}): "
-                  f"{ratio:.2f}." if ratio is not None else "", ""]
+    lines += [
+        "",
+        f"Speed ratio PGD / ours at the largest n both converged (n = {s['largest_n_both_converged']}): {ratio:.2f}."
+        if ratio is not None
+        else "",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -192,7 +279,8 @@ def step_section(step: Step, out: Path) -> str:
     for cmd in step.commands:
         e = log.get(cmd.label, {"command": command_line(cmd), "status": "not run"})
         wall = f"{e['wall_s']:.1f}" if "wall_s" in e else "-"
-        lines.append(f"| `{e['command']}` | {e['status']}{' (earlier run)' if e['status'] == 'skipped' and 'wall_s' in e else ''} | {wall} |")
+        earlier = " (earlier run)" if e["status"] == "skipped" and "wall_s" in e else ""
+        lines.append(f"| `{e['command']}` | {e['status']}{earlier} | {wall} |")
     lines.append("")
     lines += [f"![{Path(f).name}]({f})" for f in step.figures if (out / f).is_file()]
     lines.append("")
@@ -216,8 +304,10 @@ def fig4ab_claims(out: Path) -> list[str]:
         note = f" ({c['note']})" if c.get("note") else ""
         lines.append(f"- Fig. 4(a): {c['claim']}: paper {c['paper']}, ours {ours}{note} → **{verdict}**")
     for p in doc["paired"].values():
-        lines.append(f"- Fig. 4(a): median test NSE difference {p['difference']}: {p['median']:+.4f} "
-                     f"[95% CI {p['lo']:+.4f}, {p['hi']:+.4f}], Wilcoxon p = {p['wilcoxon_p']:.3g} (n = {p['n']})")
+        lines.append(
+            f"- Fig. 4(a): median test NSE difference {p['difference']}: {p['median']:+.4f} "
+            f"[95% CI {p['lo']:+.4f}, {p['hi']:+.4f}], Wilcoxon p = {p['wilcoxon_p']:.3g} (n = {p['n']})"
+        )
     return lines
 
 
@@ -234,17 +324,23 @@ def fig4c_claims(out: Path) -> list[str]:
     best = min(meds, key=lambda m: meds[m] if meds[m] is not None else float("inf"))
     agree = "agree" if best == "m2_linear:c1=100" else "DISAGREE"
     listed = ", ".join(f"{m} {v:.3g}" if v is not None else f"{m} inf" for m, v in meds.items())
-    lines = [f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
-             f"({listed}) → **{agree}**"]
+    lines = [
+        f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
+        f"({listed}) → **{agree}**"
+    ]
     paper = dict(zip(CLOSED_LOOP_METHODS, (4, 2, 1, 0, 5)))  # the paper's Fig. 4(c) caption, same order
     nse = [(r["method"], r["scenarios"].get("nominal", {}).get("nse_task_median")) for r in doc.get("records", [])]
     ours = {m: sum(v is None or v > 1 for k, v in nse if k == m) for m in dict.fromkeys(k for k, _ in nse)}
-    lines.append("- Fig. 4(c): clipped outliers (nominal NSE > 1 or failed), paper / ours: " + ", ".join(
-        f"{m} {paper.get(m, '-')} / {n} of {sum(k == m for k, _ in nse)}" for m, n in ours.items()))
+    lines.append(
+        "- Fig. 4(c): clipped outliers (nominal NSE > 1 or failed), paper / ours: "
+        + ", ".join(f"{m} {paper.get(m, '-')} / {n} of {sum(k == m for k, _ in nse)}" for m, n in ours.items())
+    )
     for m, c in doc.get("paired_vs_bc", {}).items():
         sig = "excludes 0" if c["ci_excludes_zero"] else "includes 0: not significant"
-        lines.append(f"- Fig. 4(c): paired nominal NSE difference {m} − bc: {c['median']:+.3g} [95% CI {c['lo']:+.3g}, "
-                     f"{c['hi']:+.3g}] ({sig}), Wilcoxon p = {c['wilcoxon_p']:.3g} (n = {c['n']})")
+        lines.append(
+            f"- Fig. 4(c): paired nominal NSE difference {m} − bc: {c['median']:+.3g} [95% CI {c['lo']:+.3g}, "
+            f"{c['hi']:+.3g}] ({sig}), Wilcoxon p = {c['wilcoxon_p']:.3g} (n = {c['n']})"
+        )
     return lines
 
 
@@ -259,8 +355,10 @@ def fig6_claims(out: Path) -> list[str]:
         return ["- Fig. 6: slopes not available for both methods (see the fig6 section)"]
     ratio = s.get("speed_ratio_at_largest_n")
     tail = f"; PGD / ours time at n = {s['largest_n_both_converged']}: {ratio:.2f}" if ratio is not None else ""
-    return [f"- Fig. 6: ours scales better than PGD (smaller log-log slope): ours {ours:.2f} vs PGD {pgd:.2f}{tail} "
-            f"→ **{'agree' if ours < pgd else 'DISAGREE'}**"]
+    return [
+        f"- Fig. 6: ours scales better than PGD (smaller log-log slope): ours {ours:.2f} vs PGD {pgd:.2f}{tail} "
+        f"→ **{'agree' if ours < pgd else 'DISAGREE'}**"
+    ]
 
 
 def claims_section(out: Path) -> str:
@@ -272,9 +370,13 @@ def claims_section(out: Path) -> str:
 
 
 def write_report(out: Path, steps: dict[str, Step], meta: dict) -> Path:
-    head = [f"# Reproducing Fan et al., Learning Stable Koopman Embeddings — {meta['mode']} run", "",
-            f"Generated {meta['utc']} by `{meta['command']}`; this invocation took {meta['wall_s']:.1f} s. "
-            "Timings are wall clock on possibly shared cores (noisy).", ""]
+    head = [
+        f"# Reproducing Fan et al., Learning Stable Koopman Embeddings — {meta['mode']} run",
+        "",
+        f"Generated {meta['utc']} by `{meta['command']}`; this invocation took {meta['wall_s']:.1f} s. "
+        "Timings are wall clock on possibly shared cores (noisy).",
+        "",
+    ]
     body = [claims_section(out)] + [step_section(s, out) for s in steps.values()]
     text = "\n".join(head + body).rstrip() + "\n"
     return atomic_write_bytes(out / "REPORT.md", text.encode())
@@ -298,9 +400,16 @@ def main(argv=None) -> int:
         failed += [name] if any(e["status"] == "failed" for e in entries) else []
         print(f"[reproduce] step {name}: {'FAILED' if name in failed else 'finished'}", flush=True)
     words = ["tools/reproduce_paper", *(sys.argv[1:] if argv is None else argv)]
-    report = write_report(out, steps, {"mode": "quick" if args.quick else "full", "command": shlex.join(words),
-                                       "utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                                       "wall_s": time.perf_counter() - t0})
+    report = write_report(
+        out,
+        steps,
+        {
+            "mode": "quick" if args.quick else "full",
+            "command": shlex.join(words),
+            "utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            "wall_s": time.perf_counter() - t0,
+        },
+    )
     print(f"[reproduce] wrote {_display(report)}" + (f"; failed steps: {failed}" if failed else ""), flush=True)
     return 1 if failed else 0
 

@@ -63,8 +63,10 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         if self.T < 2 or self.samples_per_dim < 1 or self.min_trajectories < 1:
-            raise ConfigError(f"need T >= 2, samples_per_dim >= 1, min_trajectories >= 1; got "
-                              f"{self.T}, {self.samples_per_dim}, {self.min_trajectories}")
+            raise ConfigError(
+                f"need T >= 2, samples_per_dim >= 1, min_trajectories >= 1; got "
+                f"{self.T}, {self.samples_per_dim}, {self.min_trajectories}"
+            )
         if not (self.noise > 0 and self.x0_std > 0):
             raise ConfigError(f"need noise > 0 (identifiability) and x0_std > 0; got {self.noise}, {self.x0_std}")
 
@@ -140,11 +142,15 @@ class StudyConfig:
         if self.solver not in SOLVERS:
             raise ConfigError(f"unknown SDP solver {self.solver!r}; valid: {list(SOLVERS)}")
         if not (self.tol > 0 and self.max_iters >= 1 and self.max_seconds > 0 and self.lr > 0):
-            raise ConfigError(f"need tol > 0, max_iters >= 1, max_seconds > 0, lr > 0; got "
-                              f"{self.tol}, {self.max_iters}, {self.max_seconds}, {self.lr}")
+            raise ConfigError(
+                f"need tol > 0, max_iters >= 1, max_seconds > 0, lr > 0; got "
+                f"{self.tol}, {self.max_iters}, {self.max_seconds}, {self.lr}"
+            )
         if not (self.init_scale > 0 and self.step_scale > 0 and self.lmi_margin >= 0):
-            raise ConfigError(f"need init_scale > 0, step_scale > 0, lmi_margin >= 0; got "
-                              f"{self.init_scale}, {self.step_scale}, {self.lmi_margin}")
+            raise ConfigError(
+                f"need init_scale > 0, step_scale > 0, lmi_margin >= 0; got "
+                f"{self.init_scale}, {self.step_scale}, {self.lmi_margin}"
+            )
 
 
 @dataclass
@@ -178,17 +184,32 @@ def _iterate(method: str, demo: Demo, cfg: StudyConfig, setup: float, step, gain
         times.append(spent)
     K = gain()
     rho = float(np.abs(np.linalg.eigvals(demo.A + demo.B @ K)).max())
-    return RunResult(method, demo.A.shape[0], errors[-1] <= cfg.tol, len(errors) - 1, spent, setup,
-                     errors[-1], rho, errors, times)
+    return RunResult(
+        method, demo.A.shape[0], errors[-1] <= cfg.tol, len(errors) - 1, spent, setup, errors[-1], rho, errors, times
+    )
 
 
 def run_ours(demo: Demo, cfg: StudyConfig) -> RunResult:
     """Adam on the stabilizable model (M2, φ = identity, linear α, free K); see module docstring."""
     t0 = time.perf_counter()
     n = demo.A.shape[0]
-    model = M2(M2Config(n_models=1, n_x=n, n_u=n, n_z=n, decoder="projection", gain="K",
-                        alpha=AlphaConfig(kind="linear", use_u_eq=False), c1=cfg.c1, c2=cfg.c2, c3=0.0,
-                        reduction="mean", init_range=(0.0, cfg.init_scale), seed=cfg.seed))
+    model = M2(
+        M2Config(
+            n_models=1,
+            n_x=n,
+            n_u=n,
+            n_z=n,
+            decoder="projection",
+            gain="K",
+            alpha=AlphaConfig(kind="linear", use_u_eq=False),
+            c1=cfg.c1,
+            c2=cfg.c2,
+            c3=0.0,
+            reduction="mean",
+            init_range=(0.0, cfg.init_scale),
+            seed=cfg.seed,
+        )
+    )
     X, U, UL = (torch.from_numpy(getattr(demo, k))[None] for k in ("X", "U", "U_label"))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
 
@@ -219,8 +240,9 @@ class LMIProjector:
     The cvxpy problem is built once (L̂, Q̂ are parameters) and re-solved warm-started per call.
     """
 
-    def __init__(self, A: np.ndarray, B: np.ndarray, margin: float = 1e-3, solver: str = "SCS",
-                 eps: float | None = None):
+    def __init__(
+        self, A: np.ndarray, B: np.ndarray, margin: float = 1e-3, solver: str = "SCS", eps: float | None = None
+    ):
         import cvxpy as cp
 
         if solver not in SOLVERS:
@@ -240,8 +262,9 @@ class LMIProjector:
         self.L_hat.value, self.Q_hat.value = L_hat, 0.5 * (Q_hat + Q_hat.T)
         self.problem.solve(solver=self.solver, warm_start=True, **self.kwargs)
         if self.problem.status not in ("optimal", "optimal_inaccurate") or self.L.value is None:
-            raise StabilityError(f"LMI projection SDP failed with status {self.problem.status!r} "
-                                 f"(is (A, B) stabilizable?)")
+            raise StabilityError(
+                f"LMI projection SDP failed with status {self.problem.status!r} (is (A, B) stabilizable?)"
+            )
         Q = self.Q.value
         return self.L.value.copy(), 0.5 * (Q + Q.T)
 
@@ -268,8 +291,12 @@ def run_pgd(demo: Demo, cfg: StudyConfig) -> RunResult:
 
     res = _iterate("pgd", demo, cfg, time.perf_counter() - t0, step, gain)
     lmi = lmi_matrix(A_hat, B_hat, state["L"], state["Q"])
-    res.extra.update(lmi_min_eig=float(np.linalg.eigvalsh(lmi)[0]), solver=cfg.solver,
-                     ls_error_A=float(np.abs(A_hat - demo.A).max()), ls_error_B=float(np.abs(B_hat - demo.B).max()))
+    res.extra.update(
+        lmi_min_eig=float(np.linalg.eigvalsh(lmi)[0]),
+        solver=cfg.solver,
+        ls_error_A=float(np.abs(A_hat - demo.A).max()),
+        ls_error_B=float(np.abs(B_hat - demo.B).max()),
+    )
     return res
 
 

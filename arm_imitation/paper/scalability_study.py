@@ -28,10 +28,19 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-
 QUICK_N, DEFAULT_N = (4, 8, 16), (4, 8, 16, 32, 64)
-CSV_FIELDS = ("method", "n", "repeat", "converged", "iterations", "seconds", "setup_seconds",
-              "seconds_per_iteration", "final_error", "rho_true")
+CSV_FIELDS = (
+    "method",
+    "n",
+    "repeat",
+    "converged",
+    "iterations",
+    "seconds",
+    "setup_seconds",
+    "seconds_per_iteration",
+    "final_error",
+    "rho_true",
+)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -76,11 +85,17 @@ def run_all(ns, methods, repeats, cfg) -> list[dict]:
                 if m in failed:
                     continue
                 res = sc.run_method(m, demo, sc.StudyConfig(**{**asdict(cfg), "seed": r}))
-                row = {**asdict(res), "repeat": r,
-                       "seconds_per_iteration": (res.seconds - res.setup_seconds) / max(res.iterations, 1)}
+                row = {
+                    **asdict(res),
+                    "repeat": r,
+                    "seconds_per_iteration": (res.seconds - res.setup_seconds) / max(res.iterations, 1),
+                }
                 rows.append(row)
-                print(f"n={n:4d} rep={r} {m:4s} converged={res.converged!s:5s} iters={res.iterations:5d} "
-                      f"time={res.seconds:9.3f}s e={res.final_error:.2e} rho={res.rho_true:.3f}", flush=True)
+                print(
+                    f"n={n:4d} rep={r} {m:4s} converged={res.converged!s:5s} iters={res.iterations:5d} "
+                    f"time={res.seconds:9.3f}s e={res.final_error:.2e} rho={res.rho_true:.3f}",
+                    flush=True,
+                )
                 if not res.converged:
                     failed.add(m)
     return rows
@@ -103,7 +118,9 @@ def summarize(rows: list[dict], methods) -> dict:
                 slope, icpt = sc.fit_loglog([r["n"] for r in pts], [r["seconds"] for r in pts])
                 out[key][m] = {"slope": slope, "intercept_log10": icpt, "n_points": len(pts), "n": sel}
     both = [n for n in out["median_seconds"].get("ours", {}) if n in out["median_seconds"].get("pgd", {})]
-    out["speed_ratio_pgd_over_ours"] = {n: out["median_seconds"]["pgd"][n] / out["median_seconds"]["ours"][n] for n in both}
+    out["speed_ratio_pgd_over_ours"] = {
+        n: out["median_seconds"]["pgd"][n] / out["median_seconds"]["ours"][n] for n in both
+    }
     if both:
         big = max(both, key=int)
         out["largest_n_both_converged"] = int(big)
@@ -130,10 +147,19 @@ def plot(rows: list[dict], summary: dict, methods) -> bytes:
         fit = summary["fits"].get(m)
         if fit:
             xs = np.array([min(r["n"] for r in ok), max(r["n"] for r in ok)], float)
-            ax.plot(xs, 10 ** (fit["slope"] * np.log10(xs) + fit["intercept_log10"]), color=color,
-                    label=f"{labels.get(m, m)}: slope {fit['slope']:.2f}")
-    ax.set(xscale="log", yscale="log", xlabel="system dimension n", ylabel="time to convergence (s)",
-           title="Time to convergence (Fig. 6)")
+            ax.plot(
+                xs,
+                10 ** (fit["slope"] * np.log10(xs) + fit["intercept_log10"]),
+                color=color,
+                label=f"{labels.get(m, m)}: slope {fit['slope']:.2f}",
+            )
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel="system dimension n",
+        ylabel="time to convergence (s)",
+        title="Time to convergence (Fig. 6)",
+    )
     ns = sorted({r["n"] for r in rows})
     ax.xaxis.set_major_locator(mticker.FixedLocator(ns))
     ax.xaxis.set_major_formatter(mticker.FixedFormatter([str(n) for n in ns]))
@@ -159,9 +185,9 @@ def csv_bytes(rows: list[dict]) -> bytes:
 def main(argv=None) -> int:
     args = parse_args(argv)
     limit_threads(args.threads)
-    from arm_imitation.paper import scalability as sc
     from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
     from arm_imitation.errors import ArmImitationError, ConfigError
+    from arm_imitation.paper import scalability as sc
 
     ns = list(QUICK_N if args.quick and not args.n else (args.n or DEFAULT_N))
     repeats = 1 if args.quick else args.repeats
@@ -176,19 +202,32 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rows = run_all(ns, args.methods, repeats, cfg)
     summary = summarize(rows, args.methods)
-    doc = {"command": " ".join(["python", "tools/scalability_study.py", *sys.argv[1:]]), "n": ns,
-           "repeats": repeats, "threads": args.threads, "study_config": asdict(cfg),
-           "demo_config": asdict(sc.DemoConfig()), "wall_seconds": time.perf_counter() - t0,
-           "load_average_1min_end": os.getloadavg()[0], "summary": summary, "runs": rows}
+    doc = {
+        "command": " ".join(["python", "tools/scalability_study.py", *sys.argv[1:]]),
+        "n": ns,
+        "repeats": repeats,
+        "threads": args.threads,
+        "study_config": asdict(cfg),
+        "demo_config": asdict(sc.DemoConfig()),
+        "wall_seconds": time.perf_counter() - t0,
+        "load_average_1min_end": os.getloadavg()[0],
+        "summary": summary,
+        "runs": rows,
+    }
     atomic_write_json(args.out / "results.json", doc)
     atomic_write_bytes(args.out / "results.csv", csv_bytes(rows))
     atomic_write_bytes(args.out / "scalability.png", plot(rows, summary, args.methods))
     for m, fit in summary["fits"].items():
         big = summary["fits_largest_3_n"][m]
-        print(f"{m}: slope {fit['slope']:.3f} over {fit['n_points']} runs (n = {fit['n']}); "
-              f"{big['slope']:.3f} over n = {big['n']}")
+        print(
+            f"{m}: slope {fit['slope']:.3f} over {fit['n_points']} runs (n = {fit['n']}); "
+            f"{big['slope']:.3f} over n = {big['n']}"
+        )
     if "speed_ratio_at_largest_n" in summary:
-        print(f"speed ratio pgd/ours at n={summary['largest_n_both_converged']}: {summary['speed_ratio_at_largest_n']:.2f}")
+        print(
+            f"speed ratio pgd/ours at n={summary['largest_n_both_converged']}: "
+            f"{summary['speed_ratio_at_largest_n']:.2f}"
+        )
     print(f"wrote {args.out}/results.json, results.csv, scalability.png")
     return 0
 

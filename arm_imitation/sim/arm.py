@@ -112,10 +112,16 @@ class ArmConfig:
 
     def as_dict(self) -> dict:
         """JSON-serialisable description (for file metadata)."""
-        return {"variant": self.variant, "link_lengths": list(self.link_lengths),
-                "link_radii": list(self.link_radii), "link_masses": list(self.masses),
-                "joint_damping": list(self.joint_damping), "torque_limits": list(self.torque_limits),
-                "joint_ranges": [list(r) for r in self.joint_ranges], "timestep": self.timestep}
+        return {
+            "variant": self.variant,
+            "link_lengths": list(self.link_lengths),
+            "link_radii": list(self.link_radii),
+            "link_masses": list(self.masses),
+            "joint_damping": list(self.joint_damping),
+            "torque_limits": list(self.torque_limits),
+            "joint_ranges": [list(r) for r in self.joint_ranges],
+            "timestep": self.timestep,
+        }
 
 
 def build_mjcf(config: ArmConfig) -> mjcf.RootElement:
@@ -160,12 +166,12 @@ class Arm:
     model: mujoco.MjModel = field(repr=False)
 
     @classmethod
-    def from_config(cls, config: ArmConfig = ArmConfig()) -> "Arm":
+    def from_config(cls, config: ArmConfig = ArmConfig()) -> Arm:
         """Build the XML from ``config`` and compile it."""
         return cls.from_xml(config, build_xml(config))
 
     @classmethod
-    def from_xml(cls, config: ArmConfig, xml: str) -> "Arm":
+    def from_xml(cls, config: ArmConfig, xml: str) -> Arm:
         """Compile an XML string made by :func:`build_xml` (e.g. in a worker process)."""
         return cls(config=config, xml=xml, model=mujoco.MjModel.from_xml_string(xml))
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -71,8 +71,10 @@ class RolloutBatch:
     def __post_init__(self) -> None:
         B = len(self.names)
         if np.shape(self.q0) != (B, 2) or np.shape(self.qd0) != (B, 2) or len(self.scenario) != B:
-            raise DataShapeError(f"RolloutBatch: names, scenario (B,), q0, qd0 (B, 2) must agree; B={B}, "
-                                 f"q0 {np.shape(self.q0)}, qd0 {np.shape(self.qd0)}, scenario {len(self.scenario)}")
+            raise DataShapeError(
+                f"RolloutBatch: names, scenario (B,), q0, qd0 (B, 2) must agree; B={B}, "
+                f"q0 {np.shape(self.q0)}, qd0 {np.shape(self.qd0)}, scenario {len(self.scenario)}"
+            )
         if self.n_steps < 1 or len(set(self.names)) != B:
             raise ConfigError(f"RolloutBatch needs n_steps >= 1 and unique names (n_steps={self.n_steps})")
         for name in ("pushes", "meta"):
@@ -235,23 +237,44 @@ def _notify(observers, run: _Run, sim, plant: ArmPlant, k: int) -> None:
     dead = ~np.isfinite(q[:, 0])
     xpos, xquat = np.array(sim.xpos), np.array(sim.xquat)
     xpos[dead], xquat[dead] = np.nan, np.nan
-    step = RolloutStep(step=k, t=k * plant.control_period, q=q.copy(), qd=qd.copy(), tau=tau.copy(), ee=ee,
-                       xpos=xpos, xquat=xquat, lyapunov=lyap.copy())
+    step = RolloutStep(
+        step=k,
+        t=k * plant.control_period,
+        q=q.copy(),
+        qd=qd.copy(),
+        tau=tau.copy(),
+        ee=ee,
+        xpos=xpos,
+        xquat=xquat,
+        lyapunov=lyap.copy(),
+    )
     for obs in observers:
         obs.on_step(step)
 
 
 def _start(observers, plant: ArmPlant, batch: RolloutBatch) -> None:
-    info = RolloutBatchInfo(batch.names, plant.xml, plant.control_period, plant.goal_xy.copy(),
-                            np.asarray(batch.demo_ee, float), plant.torque_limits.copy(), batch.label,
-                            {"scenario": list(batch.scenario)})
+    info = RolloutBatchInfo(
+        batch.names,
+        plant.xml,
+        plant.control_period,
+        plant.goal_xy.copy(),
+        np.asarray(batch.demo_ee, float),
+        plant.torque_limits.copy(),
+        batch.label,
+        {"scenario": list(batch.scenario)},
+    )
     for obs in observers:
         obs.on_start(info)
 
 
-def simulate(plant: ArmPlant, policy: TorquePolicy, batch: RolloutBatch, config: EngineConfig = EngineConfig(),
-             observers: Sequence[RolloutObserver] = (),
-             scorer: Callable[[RolloutResult], list[dict]] | None = None) -> RolloutResult:
+def simulate(
+    plant: ArmPlant,
+    policy: TorquePolicy,
+    batch: RolloutBatch,
+    config: EngineConfig = EngineConfig(),
+    observers: Sequence[RolloutObserver] = (),
+    scorer: Callable[[RolloutResult], list[dict]] | None = None,
+) -> RolloutResult:
     """Run ``batch`` in lock-step closed loop; observers get start, every sample, and end(scores).
 
     ``scorer(result)`` (optional) makes the per-rollout score dicts passed to ``on_end``.
@@ -277,9 +300,23 @@ def simulate(plant: ArmPlant, policy: TorquePolicy, batch: RolloutBatch, config:
                 pushes.apply(xfrc, k)
                 _advance(sim, run, k, plant.substeps, stage)
     ee, ee_vel = plant.ee(run.q, run.qd)
-    result = RolloutResult(batch.names, batch.scenario, plant.control_period, run.q, run.qd, ee, ee_vel, run.tau,
-                           run.tau_cmd, run.lyap, ~run.alive, run.fail_step, run.reason,
-                           time.perf_counter() - t0, run.physics)
+    result = RolloutResult(
+        batch.names,
+        batch.scenario,
+        plant.control_period,
+        run.q,
+        run.qd,
+        ee,
+        ee_vel,
+        run.tau,
+        run.tau_cmd,
+        run.lyap,
+        ~run.alive,
+        run.fail_step,
+        run.reason,
+        time.perf_counter() - t0,
+        run.physics,
+    )
     if observers:
         scores = scorer(result) if scorer is not None else []
         for obs in observers:

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from arm_imitation.sim.arm import Arm, check_warnings
 from arm_imitation.errors import ConfigError, TorqueSaturationError
+from arm_imitation.sim.arm import Arm, check_warnings
 from arm_imitation.task.reference import JointReference
 
 SATURATION_POLICIES = ("clip", "raise")
@@ -57,18 +57,21 @@ class ExpertConfig:
         n = int(round(self.control_period / timestep))
         if n < 1 or abs(n * timestep - self.control_period) > 1e-9:
             raise ConfigError(
-                f"control_period {self.control_period} s must be a whole multiple of the physics "
-                f"timestep {timestep} s"
+                f"control_period {self.control_period} s must be a whole multiple of the physics timestep {timestep} s"
             )
         return n
 
     def as_dict(self) -> dict:
         """JSON-serialisable description (for file metadata)."""
-        return {"kp": self.kp, "kd": self.kd, "units": "kp 1/s^2, kd 1/s (acceleration units)",
-                "law": "a = qdd_ff + kp (q_ref - q) + kd (qd_ref - qd); "
-                "tau = mj_inverse(q + qd T/2 + a T^2/8, qd + a T/2, a)",
-                "feedforward": "mean reference acceleration over the hold interval",
-                "on_saturation": self.on_saturation}
+        return {
+            "kp": self.kp,
+            "kd": self.kd,
+            "units": "kp 1/s^2, kd 1/s (acceleration units)",
+            "law": "a = qdd_ff + kp (q_ref - q) + kd (qd_ref - qd); "
+            "tau = mj_inverse(q + qd T/2 + a T^2/8, qd + a T/2, a)",
+            "feedforward": "mean reference acceleration over the hold interval",
+            "on_saturation": self.on_saturation,
+        }
 
 
 @dataclass
@@ -177,5 +180,11 @@ def run_episode(
         d.ctrl[:] = applied
         mujoco.mj_step(arm.model, d, nstep=expert.substeps)
         check_warnings(d, f"control step {k}")
-    return Episode(t=ref.t[:n].copy(), ee_ref=ref.y[:n].copy(), peak_ratio=peak,
-                   saturated_steps=saturated, clipped_steps=clipped, **out)
+    return Episode(
+        t=ref.t[:n].copy(),
+        ee_ref=ref.y[:n].copy(),
+        peak_ratio=peak,
+        saturated_steps=saturated,
+        clipped_steps=clipped,
+        **out,
+    )

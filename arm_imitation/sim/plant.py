@@ -58,8 +58,10 @@ def _check_kinematics(model: mujoco.MjModel, kin: TwoLinkKinematics) -> None:
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         if not np.allclose(data.site_xpos[site, :2], kin.fk(q), rtol=0, atol=1e-12):
-            raise ConfigError(f"the MJCF's end effector is not planar 2-link kinematics with links "
-                              f"{kin.l1}, {kin.l2} m at the origin (q = {q.tolist()})")
+            raise ConfigError(
+                f"the MJCF's end effector is not planar 2-link kinematics with links "
+                f"{kin.l1}, {kin.l2} m at the origin (q = {q.tolist()})"
+            )
 
 
 def plant_from_demo(mjcf_xml: str, metadata: dict) -> ArmPlant:
@@ -75,20 +77,23 @@ def plant_from_demo(mjcf_xml: str, metadata: dict) -> ArmPlant:
     except ValueError as exc:
         raise ConfigError(f"demo MJCF does not compile: {exc}") from None
     if model.nq != 2 or model.nu != 2 or abs(model.opt.timestep - dt) > 1e-12:
-        raise ConfigError(f"demo MJCF must have 2 joints, 2 motors and timestep {dt} s "
-                          f"(has nq={model.nq}, nu={model.nu}, timestep={model.opt.timestep})")
+        raise ConfigError(
+            f"demo MJCF must have 2 joints, 2 motors and timestep {dt} s "
+            f"(has nq={model.nq}, nu={model.nu}, timestep={model.opt.timestep})"
+        )
     substeps = int(round(period / dt))
     if substeps < 1 or abs(substeps * dt - period) > 1e-9:
         raise ConfigError(f"control_period {period} s is not a whole multiple of the timestep {dt} s")
     if not np.allclose(np.abs(model.actuator_ctrlrange[:, 1]), limits, rtol=0, atol=1e-12):
-        raise ConfigError(f"metadata torque_limits {limits.tolist()} differ from the MJCF ctrlrange "
-                          f"{model.actuator_ctrlrange.tolist()}")
-    kin = TwoLinkKinematics(float(np.linalg.norm(model.body(ELBOW_BODY).pos)),
-                            float(np.linalg.norm(model.site(EE_SITE).pos)))
+        raise ConfigError(
+            f"metadata torque_limits {limits.tolist()} differ from the MJCF ctrlrange "
+            f"{model.actuator_ctrlrange.tolist()}"
+        )
+    kin = TwoLinkKinematics(
+        float(np.linalg.norm(model.body(ELBOW_BODY).pos)), float(np.linalg.norm(model.site(EE_SITE).pos))
+    )
     _check_kinematics(model, kin)
     return ArmPlant(mjcf_xml, model, period, substeps, q_goal, goal, limits, kin, str(metadata.get("variant", "")))
-
-
 
 
 class JointPD:
@@ -117,8 +122,9 @@ class JointPD:
         return self.u0 - (e[:, :1] * kp[:, 0] + e[:, 1:] * kp[:, 1]) - (qd[:, :1] * kd[:, 0] + qd[:, 1:] * kd[:, 1])
 
 
-def scaled_model(model: mujoco.MjModel, mass_scale: float, damping_scale: float,
-                 bodies: tuple[str, ...] = LINK_BODIES) -> mujoco.MjModel:
+def scaled_model(
+    model: mujoco.MjModel, mass_scale: float, damping_scale: float, bodies: tuple[str, ...] = LINK_BODIES
+) -> mujoco.MjModel:
     """A copy of ``model`` with the links' masses and inertias x ``mass_scale`` (same geometry, scaled
     density) and every joint damping x ``damping_scale``; derived constants recomputed (mj_setConst)."""
     if not (mass_scale > 0 and damping_scale >= 0 and np.isfinite(mass_scale) and np.isfinite(damping_scale)):

@@ -70,9 +70,7 @@ class TwoLinkKinematics:
                 f"[{inner:.3f}, {outer:.3f}] m"
             )
         q2 = self.elbow_sign * np.arccos(np.clip(c2, -1.0, 1.0))
-        q1 = np.arctan2(p[..., 1], p[..., 0]) - np.arctan2(
-            self.l2 * np.sin(q2), self.l1 + self.l2 * np.cos(q2)
-        )
+        q1 = np.arctan2(p[..., 1], p[..., 0]) - np.arctan2(self.l2 * np.sin(q2), self.l1 + self.l2 * np.cos(q2))
         q1 = (q1 + np.pi) % (2.0 * np.pi) - np.pi
         return np.stack([q1, q2], axis=-1)
 

@@ -22,9 +22,32 @@ from scipy.interpolate import CubicSpline
 from arm_imitation.errors import UnknownShapeError
 
 SINGLE_SHAPES: tuple[str, ...] = (
-    "Angle", "BendedLine", "CShape", "DoubleBendedLine", "GShape", "heee", "JShape", "JShape_2",
-    "Khamesh", "Leaf_1", "Leaf_2", "Line", "LShape", "NShape", "PShape", "RShape", "Saeghe",
-    "Sharpc", "Sine", "Snake", "Spoon", "Sshape", "Trapezoid", "Worm", "WShape", "Zshape",
+    "Angle",
+    "BendedLine",
+    "CShape",
+    "DoubleBendedLine",
+    "GShape",
+    "heee",
+    "JShape",
+    "JShape_2",
+    "Khamesh",
+    "Leaf_1",
+    "Leaf_2",
+    "Line",
+    "LShape",
+    "NShape",
+    "PShape",
+    "RShape",
+    "Saeghe",
+    "Sharpc",
+    "Sine",
+    "Snake",
+    "Spoon",
+    "Sshape",
+    "Trapezoid",
+    "Worm",
+    "WShape",
+    "Zshape",
 )
 """The 26 single-pattern shapes, in LASA's canonical (case-insensitive alphabetical) order."""
 
@@ -149,7 +172,7 @@ def load_shape(name: str) -> LasaShape:
     return _load_shape(check_shape_name(name))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load_shape(name: str) -> LasaShape:
     path = data_dir() / f"{name}.mat"
     if not path.is_file():

@@ -131,9 +131,7 @@ def control_times(duration: float, control_period: float) -> np.ndarray:
     return np.arange(n) * control_period
 
 
-def sample_path(
-    path: RetimedPath, kin: TwoLinkKinematics, control_period: float, settle_time: float
-) -> JointReference:
+def sample_path(path: RetimedPath, kin: TwoLinkKinematics, control_period: float, settle_time: float) -> JointReference:
     """Sample ``path`` at the control period through its end plus ``settle_time`` s at the goal.
 
     One extra sample beyond the last control step is included so a zero-order-hold controller can
@@ -145,9 +143,7 @@ def sample_path(
     return joint_reference(t, y, yd, ydd, kin)
 
 
-def hold_reference(
-    goal: np.ndarray, kin: TwoLinkKinematics, control_period: float, duration: float
-) -> JointReference:
+def hold_reference(goal: np.ndarray, kin: TwoLinkKinematics, control_period: float, duration: float) -> JointReference:
     """Constant reference at ``goal`` (2,) m for ``duration`` s (plus the extra ZOH sample)."""
     t = control_times(duration, control_period)
     t = np.append(t, t[-1] + control_period)

@@ -37,8 +37,10 @@ def fit_task_map(q: np.ndarray, ee: np.ndarray, tol: float = 1e-9) -> np.ndarray
     C, *_ = np.linalg.lstsq(F, np.asarray(ee, dtype=np.float64), rcond=None)
     worst = float(np.max(np.abs(F @ C - ee)))
     if worst > tol:
-        raise McapReadError(f"end-effector positions are not planar 2-link kinematics of q "
-                            f"(worst residual {worst:.3g} m > {tol} m); cannot build the task-space state")
+        raise McapReadError(
+            f"end-effector positions are not planar 2-link kinematics of q "
+            f"(worst residual {worst:.3g} m > {tol} m); cannot build the task-space state"
+        )
     return C
 
 

@@ -52,8 +52,11 @@ class WorkspaceMap:
 
     def as_dict(self) -> dict:
         """JSON-serialisable description (for file metadata)."""
-        return {"goal_m": list(self.goal), "scale_m_per_mm": float(self.scale),
-                "formula": "p_m = goal_m + scale_m_per_mm * p_lasa_mm"}
+        return {
+            "goal_m": list(self.goal),
+            "scale_m_per_mm": float(self.scale),
+            "formula": "p_m = goal_m + scale_m_per_mm * p_lasa_mm",
+        }
 
 
 @dataclass(frozen=True)
@@ -70,9 +73,7 @@ class ReachabilityLimits:
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.singularity_margin < np.pi / 2):
-            raise ConfigError(
-                f"singularity_margin must be in [0, pi/2) rad, got {self.singularity_margin!r}"
-            )
+            raise ConfigError(f"singularity_margin must be in [0, pi/2) rad, got {self.singularity_margin!r}")
         if self.joint_ranges is not None:
             for lo, hi in self.joint_ranges:
                 if not lo < hi:
@@ -104,16 +105,30 @@ def _problems(pos_m: np.ndarray, kin: TwoLinkKinematics, limits: ReachabilityLim
     m = limits.singularity_margin
     lo, hi = safe_annulus(kin, m)
     checks = [
-        (outside, lambda i: f"radius {r[i]:.4f} m is outside the reachable annulus [{inner:.4f}, "
-                            f"{outer:.4f}] m; reduce the scale or move the goal"),
-        (~outside & ((np.abs(q[:, 1]) < m) | (np.abs(q[:, 1]) > np.pi - m)),
-         lambda i: f"elbow angle {q[i, 1]:.3f} rad is within the singularity margin {m} rad "
-                   f"(allowed radius [{lo:.4f}, {hi:.4f}] m)"),
+        (
+            outside,
+            lambda i: (
+                f"radius {r[i]:.4f} m is outside the reachable annulus [{inner:.4f}, "
+                f"{outer:.4f}] m; reduce the scale or move the goal"
+            ),
+        ),
+        (
+            ~outside & ((np.abs(q[:, 1]) < m) | (np.abs(q[:, 1]) > np.pi - m)),
+            lambda i: (
+                f"elbow angle {q[i, 1]:.3f} rad is within the singularity margin {m} rad "
+                f"(allowed radius [{lo:.4f}, {hi:.4f}] m)"
+            ),
+        ),
     ]
     for j, (jlo, jhi) in enumerate(limits.joint_ranges or ()):
-        checks.append((~outside & ((q[:, j] < jlo) | (q[:, j] > jhi)),
-                       lambda i, j=j, jlo=jlo, jhi=jhi: f"joint {j} angle {q[i, j]:.3f} rad is outside "
-                                                        f"its range [{jlo}, {jhi}] rad"))
+        checks.append(
+            (
+                ~outside & ((q[:, j] < jlo) | (q[:, j] > jhi)),
+                lambda i, j=j, jlo=jlo, jhi=jhi: (
+                    f"joint {j} angle {q[i, j]:.3f} rad is outside its range [{jlo}, {jhi}] rad"
+                ),
+            )
+        )
     return q, checks
 
 

@@ -24,12 +24,21 @@ def check_info(info: RolloutBatchInfo) -> None:
 
 def check_step(step: RolloutStep, n: int, nbody: int) -> None:
     """Every array of ``step`` has the shape of a batch of ``n`` rollouts of an ``nbody``-body model."""
-    expected = {"q": (n, 2), "qd": (n, 2), "tau": (n, 2), "ee": (n, 2), "xpos": (n, nbody, 3),
-                "xquat": (n, nbody, 4), "lyapunov": (n,)}
+    expected = {
+        "q": (n, 2),
+        "qd": (n, 2),
+        "tau": (n, 2),
+        "ee": (n, 2),
+        "xpos": (n, nbody, 3),
+        "xquat": (n, nbody, 4),
+        "lyapunov": (n,),
+    }
     for name, shape in expected.items():
         if np.shape(getattr(step, name)) != shape:
-            raise DataShapeError(f"RolloutStep.{name} must have shape {shape} (B={n} rollouts, "
-                                 f"nbody={nbody}), got {np.shape(getattr(step, name))}")
+            raise DataShapeError(
+                f"RolloutStep.{name} must have shape {shape} (B={n} rollouts, "
+                f"nbody={nbody}), got {np.shape(getattr(step, name))}"
+            )
 
 
 def unique_paths(roots: list[str], taken: set[str]) -> list[str]:
@@ -44,6 +53,7 @@ def unique_paths(roots: list[str], taken: set[str]) -> list[str]:
         taken.add(unique)
         out.append(unique)
     if out != roots:
-        warnings.warn(f"rollout entity paths already used in this recording; logging as {out}",
-                      RuntimeWarning, stacklevel=4)
+        warnings.warn(
+            f"rollout entity paths already used in this recording; logging as {out}", RuntimeWarning, stacklevel=4
+        )
     return out

@@ -63,32 +63,40 @@ def scalars_column(values: np.ndarray) -> ComponentColumn:
     values = np.asarray(values, dtype=np.float64)
     values = values[:, None] if values.ndim == 1 else values
     k, n = values.shape
-    return ComponentColumn(rr.Scalars.descriptor_scalars(), _ArrowBatch(pa.array(values.reshape(-1), _SCALAR)),
-                           offsets=np.arange(0, k * n + 1, n, dtype=np.int32))
+    return ComponentColumn(
+        rr.Scalars.descriptor_scalars(),
+        _ArrowBatch(pa.array(values.reshape(-1), _SCALAR)),
+        offsets=np.arange(0, k * n + 1, n, dtype=np.int32),
+    )
 
 
 def transform_columns(translation: np.ndarray, quat_xyzw: np.ndarray) -> list[ComponentColumn]:
     """(K, 3) m and (K, 4) (x, y, z, w) -> ``Transform3D`` translation + quaternion, one per row."""
     k = len(translation)
     offsets = np.arange(k + 1, dtype=np.int32)
-    return [ComponentColumn(rr.Transform3D.descriptor_translation(),
-                            _ArrowBatch(_fixed(translation, _VEC3)), offsets=offsets),
-            ComponentColumn(rr.Transform3D.descriptor_quaternion(),
-                            _ArrowBatch(_fixed(quat_xyzw, _QUAT)), offsets=offsets)]
+    return [
+        ComponentColumn(
+            rr.Transform3D.descriptor_translation(), _ArrowBatch(_fixed(translation, _VEC3)), offsets=offsets
+        ),
+        ComponentColumn(rr.Transform3D.descriptor_quaternion(), _ArrowBatch(_fixed(quat_xyzw, _QUAT)), offsets=offsets),
+    ]
 
 
 def strips_column(strips: np.ndarray) -> ComponentColumn:
     """(K, P, 3) points -> one ``LineStrips3D:strips`` row per time point holding one P-point strip."""
     k, p, _ = strips.shape
     points = _fixed(strips.reshape(-1, 3), _VEC3)
-    one_strip = pa.ListArray.from_arrays(pa.array(np.arange(0, k * p + 1, p, dtype=np.int32)), points,
-                                         type=_STRIP)
-    return ComponentColumn(rr.LineStrips3D.descriptor_strips(), _ArrowBatch(one_strip),
-                           offsets=np.arange(k + 1, dtype=np.int32))
+    one_strip = pa.ListArray.from_arrays(pa.array(np.arange(0, k * p + 1, p, dtype=np.int32)), points, type=_STRIP)
+    return ComponentColumn(
+        rr.LineStrips3D.descriptor_strips(), _ArrowBatch(one_strip), offsets=np.arange(k + 1, dtype=np.int32)
+    )
 
 
 def colors_column(descriptor, rgb, k: int) -> ComponentColumn:
     """The same colour (3,) uint8 RGB on each of k rows, for component ``descriptor`` (e.g. strip colours)."""
     packed = rr.components.ColorBatch([rgb]).as_arrow_array()
-    return ComponentColumn(descriptor, _ArrowBatch(pa.array(np.repeat(packed.to_numpy(), k), packed.type)),
-                           offsets=np.arange(k + 1, dtype=np.int32))
+    return ComponentColumn(
+        descriptor,
+        _ArrowBatch(pa.array(np.repeat(packed.to_numpy(), k), packed.type)),
+        offsets=np.arange(k + 1, dtype=np.int32),
+    )

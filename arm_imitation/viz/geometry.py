@@ -19,13 +19,20 @@ import rerun as rr
 
 from arm_imitation.errors import ConfigError
 
-_SKIPPED = {int(mujoco.mjtGeom.mjGEOM_PLANE): "plane", int(mujoco.mjtGeom.mjGEOM_HFIELD): "hfield",
-            int(mujoco.mjtGeom.mjGEOM_MESH): "mesh"}
+_SKIPPED = {
+    int(mujoco.mjtGeom.mjGEOM_PLANE): "plane",
+    int(mujoco.mjtGeom.mjGEOM_HFIELD): "hfield",
+    int(mujoco.mjtGeom.mjGEOM_MESH): "mesh",
+}
 _SOLID = rr.components.FillMode.Solid
 KINDS = ("capsules", "cylinders", "boxes", "ellipsoids")
-_KIND_OF = {int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinders",
-            int(mujoco.mjtGeom.mjGEOM_BOX): "boxes", int(mujoco.mjtGeom.mjGEOM_SPHERE): "ellipsoids",
-            int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoids"}
+_KIND_OF = {
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules",
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinders",
+    int(mujoco.mjtGeom.mjGEOM_BOX): "boxes",
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): "ellipsoids",
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoids",
+}
 
 
 def wxyz_to_xyzw(quat: np.ndarray) -> np.ndarray:
@@ -87,9 +94,17 @@ def read_geometry(model: mujoco.MjModel) -> BodyGeometry:
         if gtype not in _KIND_OF:
             geometry.skipped.append(f"{name} ({_SKIPPED.get(gtype, gtype)})")
             continue
-        geometry.primitives.append(GeomPrimitive(
-            kind=_KIND_OF[gtype], name=name, body=int(model.geom_bodyid[g]), pos=model.geom_pos[g].copy(),
-            quat=model.geom_quat[g].copy(), size=model.geom_size[g].copy(), rgba=_geom_rgba(model, g)))
+        geometry.primitives.append(
+            GeomPrimitive(
+                kind=_KIND_OF[gtype],
+                name=name,
+                body=int(model.geom_bodyid[g]),
+                pos=model.geom_pos[g].copy(),
+                quat=model.geom_quat[g].copy(),
+                size=model.geom_size[g].copy(),
+                rgba=_geom_rgba(model, g),
+            )
+        )
     return geometry
 
 
@@ -109,19 +124,42 @@ def archetype(kind: str, prims: list[GeomPrimitive]):
     quats = wxyz_to_xyzw(np.array([p.quat for p in prims]))
     labels = [p.name for p in prims]
     if kind == "capsules":
-        return rr.Capsules3D(lengths=[2 * p.size[1] for p in prims], radii=[p.size[0] for p in prims],
-                             translations=[capsule_start(p) for p in prims], quaternions=quats,
-                             colors=colors, labels=labels)
+        return rr.Capsules3D(
+            lengths=[2 * p.size[1] for p in prims],
+            radii=[p.size[0] for p in prims],
+            translations=[capsule_start(p) for p in prims],
+            quaternions=quats,
+            colors=colors,
+            labels=labels,
+        )
     if kind == "cylinders":
-        return rr.Cylinders3D(lengths=[2 * p.size[1] for p in prims], radii=[p.size[0] for p in prims],
-                              centers=[p.pos for p in prims], quaternions=quats, colors=colors, labels=labels)
+        return rr.Cylinders3D(
+            lengths=[2 * p.size[1] for p in prims],
+            radii=[p.size[0] for p in prims],
+            centers=[p.pos for p in prims],
+            quaternions=quats,
+            colors=colors,
+            labels=labels,
+        )
     if kind == "boxes":
-        return rr.Boxes3D(half_sizes=[p.size for p in prims], centers=[p.pos for p in prims],
-                          quaternions=quats, colors=colors, labels=labels, fill_mode=_SOLID)
+        return rr.Boxes3D(
+            half_sizes=[p.size for p in prims],
+            centers=[p.pos for p in prims],
+            quaternions=quats,
+            colors=colors,
+            labels=labels,
+            fill_mode=_SOLID,
+        )
     if kind == "ellipsoids":
         sizes = [p.size if p.size[1] > 0 else np.full(3, p.size[0]) for p in prims]  # sphere: size[0] only
-        return rr.Ellipsoids3D(half_sizes=sizes, centers=[p.pos for p in prims], quaternions=quats,
-                               colors=colors, labels=labels, fill_mode=_SOLID)
+        return rr.Ellipsoids3D(
+            half_sizes=sizes,
+            centers=[p.pos for p in prims],
+            quaternions=quats,
+            colors=colors,
+            labels=labels,
+            fill_mode=_SOLID,
+        )
     raise ConfigError(f"unknown geometry kind {kind!r}; valid: {list(KINDS)}")
 
 
@@ -140,5 +178,6 @@ def welded_poses(model: mujoco.MjModel) -> dict[int, tuple[np.ndarray, np.ndarra
     """World pose (pos (3,) m, quat (4,) wxyz) of every non-world body welded to the world (no DOF)."""
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    return {i: (data.xpos[i].copy(), data.xquat[i].copy()) for i in range(1, model.nbody)
-            if int(model.body_weldid[i]) == 0}
+    return {
+        i: (data.xpos[i].copy(), data.xquat[i].copy()) for i in range(1, model.nbody) if int(model.body_weldid[i]) == 0
+    }

@@ -61,24 +61,28 @@ def build_blueprint(roots: list[str], labels: list[str]) -> rrb.Blueprint:
         roots: rollout subtrees (from :func:`rollout_root`) to include in the time-series views.
         labels: policy labels, for the score tables.
     """
-    trail = rrb.VisibleTimeRange("sim_time", start=rrb.TimeRangeBoundary.infinite(),
-                                 end=rrb.TimeRangeBoundary.cursor_relative())
-    arm = rrb.Spatial3DView(name="arm (trace up to cursor)", origin="/", contents=[f"{ROOT}/**"],
-                            time_ranges=trail)
+    trail = rrb.VisibleTimeRange(
+        "sim_time", start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
+    )
+    arm = rrb.Spatial3DView(name="arm (trace up to cursor)", origin="/", contents=[f"{ROOT}/**"], time_ranges=trail)
 
     def series(name: str, leaf: str, names, colors=None) -> rrb.TimeSeriesView:
         style = rr.SeriesLines(names=list(names), colors=colors)
-        return rrb.TimeSeriesView(name=name, origin="/", contents=[f"{r}/{leaf}" for r in roots],
-                                  defaults=[style])
+        return rrb.TimeSeriesView(name=name, origin="/", contents=[f"{r}/{leaf}" for r in roots], defaults=[style])
 
     joints = ("shoulder", "elbow")
     torque = series("torque vs limits [N·m]", "torque", TORQUE_SERIES, JOINT_RGB + LIMIT_RGB)
     q = series("joint angles q [rad]", "joints/q", [f"q {j}" for j in joints], JOINT_RGB)
     qd = series("joint rates qd [rad/s]", "joints/qd", [f"qd {j}" for j in joints], JOINT_RGB)
-    lyapunov = rrb.Tabs(series("Lyapunov zᵀPz", "lyapunov/value", ["zᵀPz"]),
-                        series("log10 zᵀPz", "lyapunov/log10", ["log10 zᵀPz"]))
-    scores = rrb.Tabs(*[rrb.TextDocumentView(name=f"scores {label}", origin=scores_path(label))
-                        for label in labels]) if labels else rrb.TextDocumentView(name="scores", origin=SCORES_ROOT)
+    lyapunov = rrb.Tabs(
+        series("Lyapunov zᵀPz", "lyapunov/value", ["zᵀPz"]), series("log10 zᵀPz", "lyapunov/log10", ["log10 zᵀPz"])
+    )
+    scores = (
+        rrb.Tabs(*[rrb.TextDocumentView(name=f"scores {label}", origin=scores_path(label)) for label in labels])
+        if labels
+        else rrb.TextDocumentView(name="scores", origin=SCORES_ROOT)
+    )
     right = rrb.Vertical(torque, rrb.Tabs(q, qd), lyapunov, scores, row_shares=[3, 2, 2, 2])
-    return rrb.Blueprint(rrb.Horizontal(arm, right, column_shares=[3, 2]),
-                         rrb.TimePanel(timeline="sim_time"), collapse_panels=False)
+    return rrb.Blueprint(
+        rrb.Horizontal(arm, right, column_shares=[3, 2]), rrb.TimePanel(timeline="sim_time"), collapse_panels=False
+    )

@@ -32,8 +32,7 @@ from arm_imitation.viz.columns import colors_column, scalars_column, strips_colu
 from arm_imitation.viz.geometry import BodyGeometry, geometry_from_xml, static_archetypes, wxyz_to_xyzw
 from arm_imitation.viz.layout import build_blueprint, rollout_root, safe_part, scores_path
 from arm_imitation.viz.scores import any_values, scores_markdown
-from arm_imitation.viz.sinks import (RerunConfig, ViewerUnavailableWarning, attach_sinks, finalize_recording,
-                                       temp_rrd)
+from arm_imitation.viz.sinks import RerunConfig, ViewerUnavailableWarning, attach_sinks, finalize_recording, temp_rrd
 
 __all__ = ["RerunConfig", "RerunObserver", "ViewerUnavailableWarning", "scores_markdown"]
 
@@ -81,8 +80,9 @@ class RerunObserver:
         except BaseException:
             self._tmp.unlink(missing_ok=True)
             raise
-        self._finalizer = weakref.finalize(self, finalize_recording, self._rec, self._tmp, self.path,
-                                           self.config.flush_timeout)
+        self._finalizer = weakref.finalize(
+            self, finalize_recording, self._rec, self._tmp, self.path, self.config.flush_timeout
+        )
         self._geometry: dict[str, BodyGeometry] = {}
         self._roots: list[str] = []
         self._labels: list[str] = []
@@ -101,7 +101,7 @@ class RerunObserver:
         """True once the .rrd is finalised (close(), garbage collection or interpreter exit)."""
         return not self._finalizer.alive
 
-    def __enter__(self) -> "RerunObserver":
+    def __enter__(self) -> RerunObserver:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -113,8 +113,9 @@ class RerunObserver:
         self._require_open()
         geometry, roots = self._validate_info(info)
         if self._batch is not None:
-            warnings.warn("on_start before on_end of the previous batch; flushing it without scores",
-                          RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                "on_start before on_end of the previous batch; flushing it without scores", RuntimeWarning, stacklevel=2
+            )
             self._finish_batch()
         bodies = [safe_part(n) for n in geometry.body_names]
         moving = [j for j in range(1, len(bodies)) if j not in geometry.welded]  # body 0 = world
@@ -137,8 +138,16 @@ class RerunObserver:
         batch.seen += 1
         if (batch.seen - 1) % self.config.log_every:
             return
-        batch.buffer.append((int(step.step), float(step.t), *(np.array(getattr(step, k), dtype=np.float64)
-                             for k in ("q", "qd", "tau", "ee", "xpos", "xquat", "lyapunov"))))
+        batch.buffer.append(
+            (
+                int(step.step),
+                float(step.t),
+                *(
+                    np.array(getattr(step, k), dtype=np.float64)
+                    for k in ("q", "qd", "tau", "ee", "xpos", "xquat", "lyapunov")
+                ),
+            )
+        )
         live = self.viewer_url is not None and time.monotonic() - self._last_send >= self.config.flush_every_s
         if len(batch.buffer) >= self.config.chunk_steps or live:
             self._send_buffer()
@@ -147,8 +156,11 @@ class RerunObserver:
         """Send the remaining steps, the full end-effector paths and the scores of this batch."""
         batch = self._require_batch()
         if scores and len(scores) != len(batch.roots):
-            warnings.warn(f"on_end got {len(scores)} score dicts for {len(batch.roots)} rollouts; "
-                          "logging them by index", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"on_end got {len(scores)} score dicts for {len(batch.roots)} rollouts; logging them by index",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         self._finish_batch(list(scores or []))
 
     def hold_open(self, seconds: float | None = None) -> None:
@@ -167,8 +179,7 @@ class RerunObserver:
     def close(self) -> Path:
         """Finish any open batch, drain sinks, close the .rrd and rename it into place. Idempotent."""
         if self._batch is not None and not self.closed:
-            warnings.warn("close() before on_end: flushing the open batch without scores", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn("close() before on_end: flushing the open batch without scores", RuntimeWarning, stacklevel=2)
             self._finish_batch()
         self._finalizer()
         return self.path
@@ -204,12 +215,20 @@ class RerunObserver:
         if self._batch_static is not None and self._batch_static[0] is info:
             return self._batch_static[1]
         shared = [(f"arm/{sub}", arch) for sub, arch in static_archetypes(geometry, bodies)]
-        shared += [(f"arm/{bodies[j]}", rr.Transform3D(translation=pos, quaternion=wxyz_to_xyzw(quat)))
-                   for j, (pos, quat) in geometry.welded.items()]
+        shared += [
+            (f"arm/{bodies[j]}", rr.Transform3D(translation=pos, quaternion=wxyz_to_xyzw(quat)))
+            for j, (pos, quat) in geometry.welded.items()
+        ]
         demo = np.asarray(info.demo_ee, dtype=np.float64)
         if demo.size:
-            shared.append(("demo", rr.LineStrips3D([np.c_[demo, np.zeros(len(demo))]], colors=[[120, 120, 120]],
-                                                   radii=0.002, labels=["demo"])))
+            shared.append(
+                (
+                    "demo",
+                    rr.LineStrips3D(
+                        [np.c_[demo, np.zeros(len(demo))]], colors=[[120, 120, 120]], radii=0.002, labels=["demo"]
+                    ),
+                )
+            )
         goal = np.r_[np.asarray(info.goal_xy, dtype=np.float64), 0.0]
         shared.append(("goal", rr.Points3D([goal], radii=0.008, colors=[[20, 180, 60]], labels=["goal"])))
         self._batch_static = (info, shared)
@@ -224,8 +243,14 @@ class RerunObserver:
         q, qd, tau, ee, xpos, xquat, lyap = (np.stack(c) for c in cols[2:])
         prev = ee[:1] if batch.prev_ee is None else batch.prev_ee[None]
         ee3 = np.concatenate([np.concatenate([prev, ee]), np.zeros((len(ee) + 1, ee.shape[1], 1))], axis=2)
-        data = {"q": q, "qd": qd, "tau": tau, "xpos": xpos, "quat": wxyz_to_xyzw(xquat),
-                "segments": np.stack([ee3[:-1], ee3[1:]], axis=2)}  # segments (K, B, 2, 3): ee_{k-1} -> ee_k
+        data = {
+            "q": q,
+            "qd": qd,
+            "tau": tau,
+            "xpos": xpos,
+            "quat": wxyz_to_xyzw(xquat),
+            "segments": np.stack([ee3[:-1], ee3[1:]], axis=2),
+        }  # segments (K, B, 2, 3): ee_{k-1} -> ee_k
         alive = np.isfinite(q).all(axis=2) & np.isfinite(ee3[1:]).all(axis=2) & np.isfinite(xpos).all(axis=(2, 3))
         full_idx = time_indexes(steps, times)
         for b, root in enumerate(batch.roots):
@@ -243,8 +268,11 @@ class RerunObserver:
         """One ``send_columns`` per entity of one rollout: K rows (poses, trace, torque + limits, joints)."""
         batch, send = self._batch, self._rec.send_columns
         for j in batch.moving:
-            send(f"{root}/arm/{batch.bodies[j]}", indexes=idx,
-                 columns=transform_columns(d["xpos"][:, j], d["quat"][:, j]))
+            send(
+                f"{root}/arm/{batch.bodies[j]}",
+                indexes=idx,
+                columns=transform_columns(d["xpos"][:, j], d["quat"][:, j]),
+            )
         k = len(d["tau"])
         trace = [strips_column(d["segments"]), colors_column(_STRIP_RGB, color, k)]
         send(f"{root}/ee_trace", indexes=idx, columns=trace)
@@ -260,8 +288,9 @@ class RerunObserver:
         if ok.any():
             idx = time_indexes(steps[ok], times[ok])
             self._rec.send_columns(f"{root}/lyapunov/value", indexes=idx, columns=[scalars_column(lyap[ok])])
-            self._rec.send_columns(f"{root}/lyapunov/log10", indexes=idx,
-                                   columns=[scalars_column(np.log10(np.maximum(lyap[ok], 1e-300)))])
+            self._rec.send_columns(
+                f"{root}/lyapunov/log10", indexes=idx, columns=[scalars_column(np.log10(np.maximum(lyap[ok], 1e-300)))]
+            )
 
     def _finish_batch(self, scores: list[dict] | None = None) -> None:
         batch = self._batch
@@ -273,14 +302,20 @@ class RerunObserver:
                 points = path[np.isfinite(path[:, b]).all(axis=1), b]
                 if len(points):
                     strip = np.c_[points, np.zeros(len(points))][None]  # (1, T, 3)
-                    self._rec.send_columns(f"{root}/ee_path", indexes=idx,
-                                           columns=[strips_column(strip), colors_column(_STRIP_RGB, _color(b), 1)])
+                    self._rec.send_columns(
+                        f"{root}/ee_path",
+                        indexes=idx,
+                        columns=[strips_column(strip), colors_column(_STRIP_RGB, _color(b), 1)],
+                    )
         label = batch.info.policy_label
-        for b, score in enumerate((scores or [])[:len(batch.roots)]):
+        for b, score in enumerate((scores or [])[: len(batch.roots)]):
             self._rec.log(f"{batch.roots[b]}/scores", any_values(score), static=True)
             self._scores.setdefault(label, []).append((batch.roots[b].split("/", 3)[3], score))  # name (+suffix)
         if self._scores.get(label):
-            self._rec.log(scores_path(label), rr.TextDocument(scores_markdown(label, self._scores[label]),
-                                                              media_type=rr.MediaType.MARKDOWN), static=True)
+            self._rec.log(
+                scores_path(label),
+                rr.TextDocument(scores_markdown(label, self._scores[label]), media_type=rr.MediaType.MARKDOWN),
+                static=True,
+            )
         self._batch = None
         self._rec.flush(timeout_sec=0.0)  # start draining to the sinks, don't wait

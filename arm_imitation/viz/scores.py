@@ -9,7 +9,6 @@ import rerun as rr
 
 from arm_imitation.viz.layout import safe_part
 
-
 _SCALAR_TYPES = (bool, int, float, str, np.floating, np.integer, np.bool_)
 
 

@@ -38,8 +38,10 @@ def parse_grpc_url(url: str) -> tuple[str, int]:
     except ValueError as exc:
         raise ConfigError(f"invalid Rerun URL {url!r}: {exc}") from exc
     if parts.scheme not in URL_SCHEMES or parts.path != "/proxy" or not parts.hostname:
-        raise ConfigError(f"Rerun URL must look like {DEFAULT_URL!r} (scheme one of {sorted(URL_SCHEMES)}, "
-                          f"path '/proxy'), got {url!r}")
+        raise ConfigError(
+            f"Rerun URL must look like {DEFAULT_URL!r} (scheme one of {sorted(URL_SCHEMES)}, "
+            f"path '/proxy'), got {url!r}"
+        )
     return parts.hostname, port if port is not None else URL_SCHEMES[parts.scheme]
 
 
@@ -120,13 +122,20 @@ def _viewer_sink(config: RerunConfig):
         host, port = parse_grpc_url(config.url)
         if port_listening(host, port, config.probe_timeout):
             return rr.GrpcSink(config.url), config.url
-        warnings.warn(f"no Rerun viewer listening at {config.url}; saving to {config.path} only "
-                      f"(open it later with `rerun {config.path}`)", ViewerUnavailableWarning, stacklevel=4)
+        warnings.warn(
+            f"no Rerun viewer listening at {config.url}; saving to {config.path} only "
+            f"(open it later with `rerun {config.path}`)",
+            ViewerUnavailableWarning,
+            stacklevel=4,
+        )
         return None, None
     if config.mode == "serve":
         if port_listening("127.0.0.1", config.serve_port, config.probe_timeout):
-            warnings.warn(f"port {config.serve_port} is already in use; not serving, saving to {config.path} "
-                          "only", ViewerUnavailableWarning, stacklevel=4)
+            warnings.warn(
+                f"port {config.serve_port} is already in use; not serving, saving to {config.path} only",
+                ViewerUnavailableWarning,
+                stacklevel=4,
+            )
             return None, None
         sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=config.serve_port)
         return sink, sink.uri
@@ -142,8 +151,11 @@ def attach_sinks(rec: rr.RecordingStream, config: RerunConfig, tmp_path: Path) -
         try:
             rr.serve_web_viewer(web_port=config.web_port, open_browser=False, connect_to=url)
         except Exception as exc:  # noqa: BLE001 - the web viewer is optional; the gRPC proxy still runs
-            warnings.warn(f"could not host the web viewer on port {config.web_port}: {exc}",
-                          ViewerUnavailableWarning, stacklevel=3)
+            warnings.warn(
+                f"could not host the web viewer on port {config.web_port}: {exc}",
+                ViewerUnavailableWarning,
+                stacklevel=3,
+            )
     return url
 
 
@@ -152,8 +164,11 @@ def finalize_recording(rec: rr.RecordingStream, tmp: Path, path: Path, timeout: 
     try:
         rec.flush(timeout_sec=timeout)
     except Exception as exc:  # noqa: BLE001 - a stalled viewer must not cost us the file
-        warnings.warn(f"Rerun sinks did not drain in {timeout} s ({exc}); the .rrd keeps what was written",
-                      ViewerUnavailableWarning, stacklevel=2)
+        warnings.warn(
+            f"Rerun sinks did not drain in {timeout} s ({exc}); the .rrd keeps what was written",
+            ViewerUnavailableWarning,
+            stacklevel=2,
+        )
     rec.disconnect()
     if tmp.exists():
         os.replace(tmp, path)

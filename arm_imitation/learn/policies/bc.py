@@ -30,8 +30,9 @@ class BCConfig:
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.n_x < 1 or self.n_u < 1 or self.n_models < 1 or any(h < 1 for h in self.hidden):
-            raise ConfigError(f"BC dims must be >= 1: n_x={self.n_x}, n_u={self.n_u}, hidden={self.hidden}, "
-                              f"n_models={self.n_models}")
+            raise ConfigError(
+                f"BC dims must be >= 1: n_x={self.n_x}, n_u={self.n_u}, hidden={self.hidden}, n_models={self.n_models}"
+            )
         if self.activation not in ACTIVATIONS:
             raise ConfigError(f"unknown activation {self.activation!r}; valid: {sorted(ACTIVATIONS)}")
 
@@ -44,8 +45,9 @@ class BC(nn.Module):
         self.config = config
         self.n_models = config.n_models
         gens = make_generators([config.seed + e for e in range(config.n_models)])
-        self.net = BatchedMLP(config.n_models, [config.n_x, *config.hidden, config.n_u], config.activation,
-                              generators=gens)
+        self.net = BatchedMLP(
+            config.n_models, [config.n_x, *config.hidden, config.n_u], config.activation, generators=gens
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from arm_imitation.learn.policies.bc import BC, BCConfig
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.learn.deploy import NumpyMLP
+from arm_imitation.learn.policies.bc import BC, BCConfig
 
 METHODS = ("m2", "bc")
 
@@ -39,8 +39,9 @@ def rebuild(config: dict, tensors: dict[str, torch.Tensor]) -> torch.nn.Module:
         model = build(config)
         model.load_state_dict(tensors, strict=True)
     except (RuntimeError, TypeError, KeyError, ConfigError) as exc:
-        raise CheckpointError(f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: "
-                              f"{exc}") from None
+        raise CheckpointError(
+            f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: {exc}"
+        ) from None
     return model.eval()
 
 
@@ -139,8 +140,9 @@ def fast_policy(config: dict, model: torch.nn.Module):
     net = NumpyMLP.from_batched(al.net) if al.net is not None else None
     out0 = net(np.zeros((1, al.n_x)))[0] if net is not None else None
     c = al.config
-    return FastM2(phi, phi0, K, P, c.kind, net, out0, al.u_eq[0].numpy().copy(), c.use_u_eq, c.s_mode,
-                  c.anchored, c.s_max)
+    return FastM2(
+        phi, phi0, K, P, c.kind, net, out0, al.u_eq[0].numpy().copy(), c.use_u_eq, c.s_mode, c.anchored, c.s_max
+    )
 
 
 def verify_fast(config: dict, model: torch.nn.Module, fast, n: int = 64, rtol: float = 1e-9) -> float:
@@ -151,8 +153,10 @@ def verify_fast(config: dict, model: torch.nn.Module, fast, n: int = 64, rtol: f
     u_np, _ = fast(x[0].numpy())
     err = float(np.max(np.abs(u_np - u_ref)))
     if not err <= rtol * (1.0 + float(np.max(np.abs(u_ref)))):
-        raise CheckpointError(f"numpy policy disagrees with the torch model by {err:.3g}; the checkpoint's "
-                              "structure does not match this version of the code")
+        raise CheckpointError(
+            f"numpy policy disagrees with the torch model by {err:.3g}; the checkpoint's "
+            "structure does not match this version of the code"
+        )
     return err
 
 
@@ -161,8 +165,9 @@ def model_n_x(model: torch.nn.Module) -> int:
 
 
 @torch.no_grad()
-def init_from_data(model: torch.nn.Module, method: str, batch: dict[str, torch.Tensor],
-                   rho_max: float = 0.99, ridge: float = 1e-6) -> None:
+def init_from_data(
+    model: torch.nn.Module, method: str, batch: dict[str, torch.Tensor], rho_max: float = 0.99, ridge: float = 1e-6
+) -> None:
     """Least-squares start for M2's linear part, given its (random) φ and α (no-op for BC).
 
     (A, B) from z̃_{t+1} ≈ A z̃_t + B ṽ_t, K from ṽᴸ_t ≈ K z̃_t, then A_CL = A + BK shrunk to
@@ -201,7 +206,7 @@ def init_decoder_as_projection(model: torch.nn.Module) -> bool:
     eye = torch.eye(n, dtype=torch.float64)
     first, last = net.weights[0], net.weights[-1]
     first[:, :, : 2 * n] = 0.0
-    first[:, :n, :n], first[:, :n, n: 2 * n] = eye, -eye
+    first[:, :n, :n], first[:, :n, n : 2 * n] = eye, -eye
     for w, b in zip(net.weights[1:-1], net.biases[1:-1]):
         w[:, : 2 * n, :] = 0.0
         w[:, :, : 2 * n] = 0.0
@@ -209,6 +214,6 @@ def init_decoder_as_projection(model: torch.nn.Module) -> bool:
         b[:, :, : 2 * n] = 0.0
     net.biases[0][:, :, : 2 * n] = 0.0
     last.zero_()
-    last[:, :n, :], last[:, n: 2 * n, :] = eye, -eye
+    last[:, :n, :], last[:, n : 2 * n, :] = eye, -eye
     net.biases[-1].zero_()
     return True

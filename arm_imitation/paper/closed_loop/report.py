@@ -30,8 +30,8 @@ from tqdm import tqdm  # noqa: E402
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError  # noqa: E402
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig  # noqa: E402
-from arm_imitation.eval.stats import paired_comparison  # noqa: E402
 from arm_imitation.eval.scoring import bootstrap_median_ci  # noqa: E402
+from arm_imitation.eval.stats import paired_comparison  # noqa: E402
 from arm_imitation.paper.closed_loop.study import Job, StudyConfig, ensure_demos, jobs, parse_method, run_job  # noqa: E402
 
 DEFAULT_METHODS = ("m2_coupling", "m2_linear", "bc")
@@ -66,12 +66,22 @@ def study_config(args: argparse.Namespace) -> StudyConfig:
     if args.quick:
         args.shapes, args.variants, args.seeds, folds = args.shapes[:1], args.variants[:1], args.seeds[:1], folds[:1]
         args.max_iters = args.max_iters or QUICK["max_iters"]
-        args.n_perturbed, args.n_pushes = min(args.n_perturbed, QUICK["n_perturbed"]), min(args.n_pushes, QUICK["n_pushes"])
+        args.n_perturbed, args.n_pushes = (
+            min(args.n_perturbed, QUICK["n_perturbed"]),
+            min(args.n_pushes, QUICK["n_pushes"]),
+        )
     scen = tuple(s for s in SCENARIOS if not args.scenario or s in args.scenario)
-    return StudyConfig(tuple(args.shapes), tuple(args.variants), tuple(parse_method(m) for m in args.methods),
-                       tuple(args.seeds), tuple(folds), scen,
-                       ScenarioConfig(n_perturbed=args.n_perturbed, n_pushes=args.n_pushes),
-                       args.max_iters, args.threads)
+    return StudyConfig(
+        tuple(args.shapes),
+        tuple(args.variants),
+        tuple(parse_method(m) for m in args.methods),
+        tuple(args.seeds),
+        tuple(folds),
+        scen,
+        ScenarioConfig(n_perturbed=args.n_perturbed, n_pushes=args.n_pushes),
+        args.max_iters,
+        args.threads,
+    )
 
 
 def _nse(rec: dict, metric: str = "nse_task") -> float:
@@ -85,8 +95,11 @@ def _fmt(x: float) -> str:
 
 def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
     """Per shape × variant × method row: nominal median nse_task, converged k/n per scenario, plant ρ."""
-    head = ["shape", "variant", "method", "nominal nse_task"] + [f"{s} conv" for s in scenarios] + \
-        ["V monotone", "plant ρ (pass)", "ρ(A_CL)", "train s"]
+    head = (
+        ["shape", "variant", "method", "nominal nse_task"]
+        + [f"{s} conv" for s in scenarios]
+        + ["V monotone", "plant ρ (pass)", "ρ(A_CL)", "train s"]
+    )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     groups: dict[tuple, list[dict]] = {}
     for r in records:
@@ -95,11 +108,18 @@ def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
         cells = [shape, variant, method, _fmt(float(np.median([_nse(r) for r in rs])))]
         for s in scenarios:
             cells.append(f"{sum(r['scenarios'][s]['converged'] for r in rs)}/{sum(r['scenarios'][s]['n'] for r in rs)}")
-        mono = [(r["scenarios"][s].get("lyapunov_monotone"), r["scenarios"][s].get("lyapunov_checked"))
-                for r in rs for s in scenarios]
-        cells.append(f"{sum(m or 0 for m, _ in mono)}/{sum(c or 0 for _, c in mono)}" if any(c for _, c in mono) else "-")
+        mono = [
+            (r["scenarios"][s].get("lyapunov_monotone"), r["scenarios"][s].get("lyapunov_checked"))
+            for r in rs
+            for s in scenarios
+        ]
+        cells.append(
+            f"{sum(m or 0 for m, _ in mono)}/{sum(c or 0 for _, c in mono)}" if any(c for _, c in mono) else "-"
+        )
         rho = [r["plant_check"]["rho_plant"] for r in rs]
-        cells.append("n/a" if None in rho else f"{np.median(rho):.4f} ({sum(r['plant_check']['passed'] for r in rs)}/{len(rs)})")
+        cells.append(
+            "n/a" if None in rho else f"{np.median(rho):.4f} ({sum(r['plant_check']['passed'] for r in rs)}/{len(rs)})"
+        )
         rm = [r["plant_check"]["rho_model"] for r in rs]
         cells.append("-" if None in rm else f"{np.median(rm):.4f}")
         cells.append(f"{sum(r['train_s'] for r in rs):.0f}")
@@ -114,11 +134,17 @@ def overall(records: list[dict], scenarios: tuple[str, ...]) -> dict:
     for variant, method in keys:
         rs = [r for r in records if r["method"] == method and variant in ("all", r["variant"])]
         med, lo, hi = bootstrap_median_ci([_nse(r) for r in rs])
-        conv = {s: [sum(r["scenarios"][s]["converged"] for r in rs), sum(r["scenarios"][s]["n"] for r in rs)]
-                for s in scenarios}
-        out[f"{variant}/{method}"] = {"n_jobs": len(rs), "nse_task_nominal_median": med, "ci95": [lo, hi],
-                                      "converged": conv,
-                                      "plant_passed": [sum(r["plant_check"]["passed"] for r in rs), len(rs)]}
+        conv = {
+            s: [sum(r["scenarios"][s]["converged"] for r in rs), sum(r["scenarios"][s]["n"] for r in rs)]
+            for s in scenarios
+        }
+        out[f"{variant}/{method}"] = {
+            "n_jobs": len(rs),
+            "nse_task_nominal_median": med,
+            "ci95": [lo, hi],
+            "converged": conv,
+            "plant_passed": [sum(r["plant_check"]["passed"] for r in rs), len(rs)],
+        }
     return out
 
 
@@ -138,16 +164,24 @@ def paired_vs(records: list[dict], reference: str = "bc") -> dict:
 
 
 def paired_md(block: dict, reference: str = "bc") -> str:
-    lines = [f"| method | pairs | median of (method − {reference}) [95% CI] | method lower in | Wilcoxon p |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"| method | pairs | median of (method − {reference}) [95% CI] | method lower in | Wilcoxon p |",
+        "|---|---|---|---|---|",
+    ]
     for m, c in block.items():
-        lines.append(f"| {m} | {c['n']} | {c['median']:.3g} [{c['lo']:.3g}, {c['hi']:.3g}] | "
-                     f"{c['fraction_values_lower']:.0%} | {c['wilcoxon_p']:.3g} |")
+        lines.append(
+            f"| {m} | {c['n']} | {c['median']:.3g} [{c['lo']:.3g}, {c['hi']:.3g}] | "
+            f"{c['fraction_values_lower']:.0%} | {c['wilcoxon_p']:.3g} |"
+        )
     return "\n".join(lines)
 
 
 def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
-    head = ["variant/method", "jobs", "median nominal nse_task [95% CI]"] + [f"{s} conv" for s in scenarios] + ["plant pass"]
+    head = (
+        ["variant/method", "jobs", "median nominal nse_task [95% CI]"]
+        + [f"{s} conv" for s in scenarios]
+        + ["plant pass"]
+    )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for k, b in block.items():
         lo, hi = b["ci95"]
@@ -196,8 +230,8 @@ def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     from arm_imitation.eval.evaluate import load_run
-    from arm_imitation.sim.engine import EngineConfig, simulate
     from arm_imitation.eval.scenarios import build_batch
+    from arm_imitation.sim.engine import EngineConfig, simulate
 
     picks = [m for m in cfg.methods if m.name.startswith("m2")][:1] + [m for m in cfg.methods if m.name == "bc"][:1]
     variant, seed, fold = cfg.variants[0], cfg.seeds[0], cfg.folds[0]
@@ -207,8 +241,12 @@ def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
         job = Job(shape, variant, m, seed, fold)
         lr = load_run(job.run_dir(work), work / "demos" / variant / shape)
         case = lr.cases[0]
-        res = simulate(lr.plant, lr.policy, build_batch(lr.plant, case, ("perturbed",), sc, m.label),
-                       EngineConfig(threads=cfg.threads))
+        res = simulate(
+            lr.plant,
+            lr.policy,
+            build_batch(lr.plant, case, ("perturbed",), sc, m.label),
+            EngineConfig(threads=cfg.threads),
+        )
         ax.plot(1e3 * case.ee[:, 0], 1e3 * case.ee[:, 1], "k--", lw=2, label=f"demo {case.index}")
         for i in range(res.ee.shape[0]):
             ax.plot(1e3 * res.ee[i, :, 0], 1e3 * res.ee[i, :, 1], lw=0.8, alpha=0.8)
@@ -225,13 +263,16 @@ def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
 
 def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -> dict:
     block, paired = overall(records, cfg.scenarios), paired_vs(records)
-    atomic_write_json(out / "results.json", {"meta": meta, "records": records, "overall": block,
-                                             "paired_vs_bc": paired})
-    text = (f"# Closed-loop study\n\ncommand: `{meta['command']}`\n\nwall time {meta['wall_s']:.0f} s, "
-            f"{len(records)} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
-            f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
-            f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
-            f" seed, fold; nominal nse_task)\n\n{paired_md(paired) if paired else 'BC not in this run.'}\n")
+    atomic_write_json(
+        out / "results.json", {"meta": meta, "records": records, "overall": block, "paired_vs_bc": paired}
+    )
+    text = (
+        f"# Closed-loop study\n\ncommand: `{meta['command']}`\n\nwall time {meta['wall_s']:.0f} s, "
+        f"{len(records)} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
+        f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
+        f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
+        f" seed, fold; nominal nse_task)\n\n{paired_md(paired) if paired else 'BC not in this run.'}\n"
+    )
     atomic_write_bytes(out / "table.md", text.encode())
     return block
 
@@ -257,13 +298,24 @@ def main(argv: list[str] | None = None) -> int:
         cfg = study_config(args)
         todo = jobs(cfg)
         records = []
-        meta = {"command": " ".join(["python tools/closed_loop_study.py", *(argv if argv is not None else sys.argv[1:])]),
-                "config": {"shapes": cfg.shapes, "variants": cfg.variants, "methods": [m.label for m in cfg.methods],
-                           "seeds": cfg.seeds, "folds": cfg.folds, "scenarios": cfg.scenarios,
-                           "scenario": cfg.scenario.__dict__, "max_iters": cfg.max_iters, "threads": cfg.threads}}
+        meta = {
+            "command": " ".join(["python tools/closed_loop_study.py", *(argv if argv is not None else sys.argv[1:])]),
+            "config": {
+                "shapes": cfg.shapes,
+                "variants": cfg.variants,
+                "methods": [m.label for m in cfg.methods],
+                "seeds": cfg.seeds,
+                "folds": cfg.folds,
+                "scenarios": cfg.scenarios,
+                "scenario": cfg.scenario.__dict__,
+                "max_iters": cfg.max_iters,
+                "threads": cfg.threads,
+            },
+        }
         args.out.mkdir(parents=True, exist_ok=True)
-        for rec in tqdm(run_jobs(todo, args.work, cfg, args.workers), total=len(todo), unit="job",
-                        desc="closed-loop study"):
+        for rec in tqdm(
+            run_jobs(todo, args.work, cfg, args.workers), total=len(todo), unit="job", desc="closed-loop study"
+        ):
             records.append(rec)
             write_report(args.out, records, cfg, {**meta, "wall_s": time.perf_counter() - t0, "complete": False})
         order = {(j.shape, j.variant, j.method.label, j.seed, j.fold): i for i, j in enumerate(todo)}
@@ -276,8 +328,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"closed_loop_study: error: {exc}", file=sys.stderr)
         return 2
     print((args.out / "table.md").read_text())
-    print(f"overall: {len(block)} groups; wrote {args.out}/results.json, table.md, figures; "
-          f"{time.perf_counter() - t0:.1f} s")
+    print(
+        f"overall: {len(block)} groups; wrote {args.out}/results.json, table.md, figures; "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
     return 0
 
 

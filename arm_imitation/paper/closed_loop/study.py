@@ -21,8 +21,11 @@ from arm_imitation.atomic import atomic_write_json
 from arm_imitation.errors import ConfigError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 
-METHODS = {"m2_coupling": ["--method", "m2", "--alpha", "coupling"],
-           "m2_linear": ["--method", "m2", "--alpha", "linear"], "bc": ["--method", "bc"]}
+METHODS = {
+    "m2_coupling": ["--method", "m2", "--alpha", "coupling"],
+    "m2_linear": ["--method", "m2", "--alpha", "linear"],
+    "bc": ["--method", "bc"],
+}
 RESERVED = {"demos", "shape", "method", "alpha", "holdout", "seed", "out", "resume", "overwrite", "no_progress"}
 MARKER = ".recorded.json"
 
@@ -99,32 +102,58 @@ class Job:
 
 def jobs(cfg: StudyConfig) -> list[Job]:
     """Every (shape, variant, method, seed, fold), variant-major so demos are recorded in order."""
-    return [Job(s, v, m, seed, k) for v in cfg.variants for s in cfg.shapes for m in cfg.methods
-            for seed in cfg.seeds for k in cfg.folds]
+    return [
+        Job(s, v, m, seed, k)
+        for v in cfg.variants
+        for s in cfg.shapes
+        for m in cfg.methods
+        for seed in cfg.seeds
+        for k in cfg.folds
+    ]
 
 
 def ensure_demos(root: Path, variant: str, shape: str) -> Path:
     """``root/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults),
     recorded unless an earlier complete recording left its marker file there."""
-    from arm_imitation.sim.arm import ArmConfig
     from arm_imitation.cli.record_demos import record
     from arm_imitation.data.recorder import RecordConfig
+    from arm_imitation.sim.arm import ArmConfig
 
     folder = root / variant / shape
     if not (folder / MARKER).exists():
         t0 = time.perf_counter()
-        rows = record(RecordConfig(arm=ArmConfig(variant=variant)), [shape], list(range(7)),
-                      root / variant, workers=1, progress=False)
-        atomic_write_json(folder / MARKER, {"shape": shape, "variant": variant, "n_files": len(rows),
-                                            "wall_s": time.perf_counter() - t0})
+        rows = record(
+            RecordConfig(arm=ArmConfig(variant=variant)),
+            [shape],
+            list(range(7)),
+            root / variant,
+            workers=1,
+            progress=False,
+        )
+        atomic_write_json(
+            folder / MARKER,
+            {"shape": shape, "variant": variant, "n_files": len(rows), "wall_s": time.perf_counter() - t0},
+        )
     return folder
 
 
 def train_argv(job: Job, folder: Path, cfg: StudyConfig) -> list[str]:
     """The train-policy argv of ``job`` (spec flags last, so they override the study's iters)."""
-    argv = ["--demos", str(folder), *METHODS[job.method.name], "--holdout", str(job.fold), "--seed", str(job.seed),
-            "--threads", str(cfg.threads), "--out", str(job.run_dir(folder.parents[2])), "--overwrite",
-            "--no-progress"]
+    argv = [
+        "--demos",
+        str(folder),
+        *METHODS[job.method.name],
+        "--holdout",
+        str(job.fold),
+        "--seed",
+        str(job.seed),
+        "--threads",
+        str(cfg.threads),
+        "--out",
+        str(job.run_dir(folder.parents[2])),
+        "--overwrite",
+        "--no-progress",
+    ]
     if cfg.max_iters is not None:
         argv += ["--max-iters", str(cfg.max_iters)]
     return argv + list(job.method.flags)
@@ -137,15 +166,20 @@ def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
     code, m = train(settings_from_args(args), overwrite=True)
     if code != 0:
         raise ConfigError(f"train-policy exited {code} for {job}")
-    return {"status": m["status"], "iterations": m["iterations"], "train_s": m["wall_time_s"],
-            "heldout_torque_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"]}
+    return {
+        "status": m["status"],
+        "iterations": m["iterations"],
+        "train_s": m["wall_time_s"],
+        "heldout_torque_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"],
+    }
 
 
 def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
     from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
 
-    metrics = evaluate_runs([run], folder, EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario,
-                                                      threads=cfg.threads))
+    metrics = evaluate_runs(
+        [run], folder, EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario, threads=cfg.threads)
+    )
     atomic_write_json(run / "eval" / "metrics.json", metrics)
     return metrics
 
@@ -156,19 +190,34 @@ def summarize_metrics(metrics: dict) -> dict:
     out = {}
     for scen, per in metrics["aggregate"].items():
         a = per[label]
-        out[scen] = {"n": a["n"], "converged": a["converged"], "diverged": a["diverged"],
-                     "nse_task_median": a["nse_task_median"], "nse_state_median": a["nse_state_median"],
-                     "lyapunov_monotone": a.get("lyapunov_monotone"), "lyapunov_checked": a.get("lyapunov_checked")}
+        out[scen] = {
+            "n": a["n"],
+            "converged": a["converged"],
+            "diverged": a["diverged"],
+            "nse_task_median": a["nse_task_median"],
+            "nse_state_median": a["nse_state_median"],
+            "lyapunov_monotone": a.get("lyapunov_monotone"),
+            "lyapunov_checked": a.get("lyapunov_checked"),
+        }
     check = next(iter(metrics["plant_check"].values()))
-    return {"scenarios": out, "plant_check": {"rho_plant": check.get("rho_plant"), "rho_model": check.get("rho_model"),
-                                              "passed": bool(check.get("passed"))},
-            "rollout_s": metrics["timing"]["wall_time_s"]}
+    return {
+        "scenarios": out,
+        "plant_check": {
+            "rho_plant": check.get("rho_plant"),
+            "rho_model": check.get("rho_model"),
+            "passed": bool(check.get("passed")),
+        },
+        "rollout_s": metrics["timing"]["wall_time_s"],
+    }
 
 
 def job_key(job: Job, cfg: StudyConfig) -> dict:
     """What must match for a cached job record to be reused."""
-    return {"train": train_argv(job, Path("D/v/s"), cfg), "scenarios": list(cfg.scenarios),
-            "scenario": json.loads(json.dumps(cfg.scenario.__dict__))}
+    return {
+        "train": train_argv(job, Path("D/v/s"), cfg),
+        "scenarios": list(cfg.scenarios),
+        "scenario": json.loads(json.dumps(cfg.scenario.__dict__)),
+    }
 
 
 def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
@@ -184,8 +233,17 @@ def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
     t0 = time.perf_counter()
     train_info = _train(job, folder, cfg)
     summary = summarize_metrics(_evaluate(run, folder, cfg))
-    rec = {"shape": job.shape, "variant": job.variant, "method": job.method.label, "seed": job.seed,
-           "fold": job.fold, **train_info, **summary, "job_s": time.perf_counter() - t0, "run_dir": str(run),
-           "key": key}
+    rec = {
+        "shape": job.shape,
+        "variant": job.variant,
+        "method": job.method.label,
+        "seed": job.seed,
+        "fold": job.fold,
+        **train_info,
+        **summary,
+        "job_s": time.perf_counter() - t0,
+        "run_dir": str(run),
+        "key": key,
+    }
     atomic_write_json(cache, rec)
     return rec

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
 from arm_imitation.koopman.soc import SOC, SOCConfig
-from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
 from arm_imitation.paper.m1.runner import BenchmarkRun, Method, plan_batches
+from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
 
 
 @dataclass
@@ -62,9 +62,16 @@ class SocBenchConfig(FitExecution):
 def _fill(run: BenchmarkRun, method: str, cfg, folds, idx, b, model, seconds, final_loss) -> None:
     sub = [folds[i] for i in idx]
     for i, r in zip(idx, score(model, sub)):
-        run.records[i] = {**r, "method": method, "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
-                          "epochs": cfg.epochs, "batch": b, "batch_size": len(idx),
-                          "train_seconds": seconds / len(idx), "final_loss": float(final_loss)}
+        run.records[i] = {
+            **r,
+            "method": method,
+            "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
+            "epochs": cfg.epochs,
+            "batch": b,
+            "batch_size": len(idx),
+            "train_seconds": seconds / len(idx),
+            "final_loss": float(final_loss),
+        }
     run.models.append((model, idx))
 
 
@@ -75,8 +82,17 @@ def run_lkis(folds: Sequence[FoldData], cfg: LkisBenchConfig) -> BenchmarkRun:
         sub = [folds[i] for i in idx]
         X, mask = pack(sub)
         seeds = tuple(fit_seed(cfg.seed, f.shape, f.fold) for f in sub)
-        model = LKIS(LKISConfig(n_models=len(sub), n_x=N_X, n_z=cfg.n_z, hidden=cfg.hidden,
-                                alpha_rec=cfg.alpha_rec, ridge=cfg.ridge, seed=seeds))
+        model = LKIS(
+            LKISConfig(
+                n_models=len(sub),
+                n_x=N_X,
+                n_z=cfg.n_z,
+                hidden=cfg.hidden,
+                alpha_rec=cfg.alpha_rec,
+                ridge=cfg.ridge,
+                seed=seeds,
+            )
+        )
         if cfg.decoder_init == "identity":
             identity_decoder_init(model, cfg.identity_offset)
         t0 = time.perf_counter()

@@ -27,16 +27,15 @@ import sys
 import time
 from pathlib import Path
 
-
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from arm_imitation.task import lasa  # noqa: E402
-from arm_imitation.paper.m1 import skel as ml  # noqa: E402
-from arm_imitation.paper.m1 import runner as mb  # noqa: E402
-from arm_imitation.paper.m1.baselines import BASELINES  # noqa: E402
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
+from arm_imitation.paper.m1 import runner as mb  # noqa: E402
+from arm_imitation.paper.m1 import skel as ml  # noqa: E402
+from arm_imitation.paper.m1.baselines import BASELINES  # noqa: E402
+from arm_imitation.task import lasa  # noqa: E402
 
 mb.METHODS.update(BASELINES)
 
@@ -53,17 +52,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--multi", action="store_true", help="same as --set multi (the 4 Multi_Models shapes)")
     p.add_argument("--fold", type=int, nargs="+", help="held-out demo indices 0-6 (default: all 7)")
     p.add_argument("--method", default="skel", help=f"one of {sorted(mb.METHODS)}")
-    p.add_argument("--quick", action="store_true", help=f"CI smoke: 2 shapes, folds {QUICK_FOLDS}, {QUICK_EPOCHS} epochs")
+    p.add_argument(
+        "--quick", action="store_true", help=f"CI smoke: 2 shapes, folds {QUICK_FOLDS}, {QUICK_EPOCHS} epochs"
+    )
     p.add_argument("--epochs", type=int, help=f"Adam epochs (default {ml.SkelConfig.epochs})")
     p.add_argument("--lr", type=float, help=f"initial learning rate (default {ml.SkelConfig.lr})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=23, help="most fits per batched model (default 23: 8 batches)")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads per process (default 1)")
-    p.add_argument("--workers", type=int, default=2,
-                   help="processes training batches concurrently (default 2: one per core; on shared cores two "
-                        "1-thread processes were far faster than one 2-thread process)")
-    p.add_argument("--option", nargs="+", default=[], metavar="KEY=VALUE",
-                   help="override any field of the method's config, e.g. warmup_epochs=20 feature_init_scale=3")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="processes training batches concurrently (default 2: one per core; on shared cores two "
+        "1-thread processes were far faster than one 2-thread process)",
+    )
+    p.add_argument(
+        "--option",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any field of the method's config, e.g. warmup_epochs=20 feature_init_scale=3",
+    )
     p.add_argument("--plot-shapes", nargs="*", help="shapes for trajectories.png (default: up to 6 of the run)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
@@ -116,25 +126,39 @@ def cpu_seconds() -> float:
 
 
 def summary_markdown(summary: dict) -> str:
-    lines = [f"# M1 (SKEL) on LASA — {summary['method']}", "", f"Command: `{summary['command']}`", "",
-             f"Wall {summary['wall_seconds']:.1f} s (CPU {summary['cpu_seconds']:.1f} s; {summary['workers']} worker process(es) "
-             f"× {summary['threads']} torch thread(s)), "
-             f"{summary['fits']} fits, {summary['fits_per_minute']:.1f} fits/min; epochs {summary['config']['epochs']}.",
-             "", f"Reference: {REFERENCE}.", "",
-             "| set | fits | NSE median | NSE mean | NSE max | NSE > 1 | pos RMSE median (mm) | pos RMSE mean (mm) "
-             "| train NSE median | max ρ(A) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# M1 (SKEL) on LASA — {summary['method']}",
+        "",
+        f"Command: `{summary['command']}`",
+        "",
+        f"Wall {summary['wall_seconds']:.1f} s (CPU {summary['cpu_seconds']:.1f} s; "
+        f"{summary['workers']} worker process(es) "
+        f"× {summary['threads']} torch thread(s)), "
+        f"{summary['fits']} fits, {summary['fits_per_minute']:.1f} fits/min; epochs {summary['config']['epochs']}.",
+        "",
+        f"Reference: {REFERENCE}.",
+        "",
+        "| set | fits | NSE median | NSE mean | NSE max | NSE > 1 | pos RMSE median (mm) | pos RMSE mean (mm) "
+        "| train NSE median | max ρ(A) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for name, agg in summary["sets"].items():
-        lines.append(f"| {name} | {agg['count']} | {agg['nse_median']:.4f} | {agg['nse_mean']:.4f} | {agg['nse_max']:.3f} "
-                     f"| {agg['n_nse_above_1']} | {agg['pos_rmse_mm_median']:.2f} | {agg['pos_rmse_mm_mean']:.2f} "
-                     f"| {agg['train_nse_median']:.4f} | {agg['spectral_radius_max']:.5f} |")
+        lines.append(
+            f"| {name} | {agg['count']} | {agg['nse_median']:.4f} | {agg['nse_mean']:.4f} | {agg['nse_max']:.3f} "
+            f"| {agg['n_nse_above_1']} | {agg['pos_rmse_mm_median']:.2f} | {agg['pos_rmse_mm_mean']:.2f} "
+            f"| {agg['train_nse_median']:.4f} | {agg['spectral_radius_max']:.5f} |"
+        )
     lines += ["", "| shape | n | NSE median | IQR (q25–q75) | max |", "|---|---|---|---|---|"]
     for agg in summary["sets"].values():
         for s, v in agg["per_shape"].items():
             lines.append(f"| {s} | {v['n']} | {v['median']:.4f} | {v['q25']:.4f}–{v['q75']:.4f} | {v['max']:.3f} |")
     if "rollouts" in summary:
-        lines += ["", "Perturbed-start rollouts (trajectories.png): max final distance to the goal "
-                      f"{summary['rollouts']['max_final_dist_mm']:.3g} mm after {summary['rollouts']['horizon']}× "
-                      "the test length."]
+        lines += [
+            "",
+            "Perturbed-start rollouts (trajectories.png): max final distance to the goal "
+            f"{summary['rollouts']['max_final_dist_mm']:.3g} mm after {summary['rollouts']['horizon']}× "
+            "the test length.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -161,9 +185,18 @@ def main(argv=None) -> int:
         shapes, fold_ids, epochs = selection(args)
         method = mb.get_method(args.method)
         overrides = parse_options(method.config, args.option)
-        cfg = method.config(**{"epochs": epochs, "seed": args.seed, "batch_size": args.batch_size,
-                               "workers": args.workers, "threads": args.threads, "progress": not args.no_progress,
-                               **({"lr": args.lr} if args.lr else {}), **overrides})
+        cfg = method.config(
+            **{
+                "epochs": epochs,
+                "seed": args.seed,
+                "batch_size": args.batch_size,
+                "workers": args.workers,
+                "threads": args.threads,
+                "progress": not args.no_progress,
+                **({"lr": args.lr} if args.lr else {}),
+                **overrides,
+            }
+        )
     except (ArmImitationError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -174,22 +207,37 @@ def main(argv=None) -> int:
     wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     for r in run.records:
         r["set"] = "multi" if r["shape"] in lasa.MULTI_SHAPES else "single"
-    sets = {s: mb.summarize([r for r in run.records if r["set"] == s]) for s in ("single", "multi")
-            if any(r["set"] == s for r in run.records)}
+    sets = {
+        s: mb.summarize([r for r in run.records if r["set"] == s])
+        for s in ("single", "multi")
+        if any(r["set"] == s for r in run.records)
+    }
     words = ["python", "tools/lasa_m1_benchmark.py", *(sys.argv[1:] if argv is None else argv)]
-    summary = {"method": args.method, "command": " ".join(words),
-               "config": dataclasses.asdict(cfg), "threads": args.threads, "workers": args.workers,
-               "fits": len(folds), "wall_seconds": wall,
-               "cpu_seconds": cpu, "fits_per_minute": 60.0 * len(folds) / wall, "sets": sets,
-               "train_seconds_definition": "training wall time of the fit's batch / number of fits in that batch "
-                                           "(batches run concurrently on `workers` processes; see wall_seconds)"}
+    summary = {
+        "method": args.method,
+        "command": " ".join(words),
+        "config": dataclasses.asdict(cfg),
+        "threads": args.threads,
+        "workers": args.workers,
+        "fits": len(folds),
+        "wall_seconds": wall,
+        "cpu_seconds": cpu,
+        "fits_per_minute": 60.0 * len(folds) / wall,
+        "sets": sets,
+        "train_seconds_definition": "training wall time of the fit's batch / number of fits in that batch "
+        "(batches run concurrently on `workers` processes; see wall_seconds)",
+    }
     out = args.out
     atomic_write_json(out / "results.json", run.records)
     if not args.no_plots:
         from arm_imitation.paper.plots import nse_boxplots
 
-        atomic_write_bytes(out / "boxplot_nse.png", nse_boxplots({args.method: run.records}, title=f"{len(folds)} fits"))
-        plot_shapes = args.plot_shapes if args.plot_shapes is not None else shapes[:: max(1, math.ceil(len(shapes) / 6))][:6]
+        atomic_write_bytes(
+            out / "boxplot_nse.png", nse_boxplots({args.method: run.records}, title=f"{len(folds)} fits")
+        )
+        plot_shapes = (
+            args.plot_shapes if args.plot_shapes is not None else shapes[:: max(1, math.ceil(len(shapes) / 6))][:6]
+        )
         if plot_shapes:
             png, dists = plot_rollouts(run, folds, plot_shapes, horizon=5.0)
             atomic_write_bytes(out / "trajectories.png", png)

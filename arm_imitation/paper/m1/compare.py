@@ -22,7 +22,6 @@ import json
 import sys
 from pathlib import Path
 
-
 import numpy as np  # noqa: E402
 
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
@@ -37,8 +36,13 @@ CSV_FIELDS = ("method", "split", "n", "median", "mean", "max", "n_above_1")
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--run", action="append", required=True, metavar="NAME=DIR",
-                   help="method name and its lasa_m1_benchmark.py output folder (repeat per method)")
+    p.add_argument(
+        "--run",
+        action="append",
+        required=True,
+        metavar="NAME=DIR",
+        help="method name and its lasa_m1_benchmark.py output folder (repeat per method)",
+    )
     p.add_argument("--reference", default="skel", help="method the others are paired against (default skel)")
     p.add_argument("--n-boot", type=int, default=10_000, help="bootstrap resamples (default 10000)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
@@ -90,16 +94,24 @@ def pair_records(runs: dict[str, list[dict]]) -> tuple[list[tuple[str, int]], di
     union = sorted(set().union(*(set(d) for d in by_key.values())))
     gaps = {m: [k for k in union if k not in d] for m, d in by_key.items()}
     if any(gaps.values()):
-        lines = [f"  {m} lacks {len(g)}: " + ", ".join(f"{s}/fold {k}" for s, k in g[:20]) + (" …" if len(g) > 20 else "")
-                 for m, g in gaps.items() if g]
+        lines = [
+            f"  {m} lacks {len(g)}: " + ", ".join(f"{s}/fold {k}" for s, k in g[:20]) + (" …" if len(g) > 20 else "")
+            for m, g in gaps.items()
+            if g
+        ]
         raise DataShapeError("runs do not hold the same (shape, fold) fits:\n" + "\n".join(lines))
     return union, {m: [d[k] for k in union] for m, d in by_key.items()}
 
 
 def describe(values: np.ndarray) -> dict:
     """n, median, mean, max and count > 1 of one method's NSE values (n,)."""
-    return {"n": int(values.size), "median": float(np.median(values)), "mean": float(values.mean()),
-            "max": float(values.max()), "n_above_1": int((values > 1).sum())}
+    return {
+        "n": int(values.size),
+        "median": float(np.median(values)),
+        "mean": float(values.mean()),
+        "max": float(values.max()),
+        "n_above_1": int((values > 1).sum()),
+    }
 
 
 def claims(stats: dict, paired: dict, reference: str, n: int) -> list[dict]:
@@ -109,21 +121,41 @@ def claims(stats: dict, paired: dict, reference: str, n: int) -> list[dict]:
     for m, k in PAPER_OUTLIERS.items():
         ours = stats[m]["test"]["n_above_1"] if m in stats else None
         note = None if ours is None or ours == k else ("ours fewer" if ours < k else "ours more")
-        out.append({"claim": f"{m.upper()} has {k} of {PAPER_FITS} test NSE > 1", "paper": k, "ours": ours,
-                    "ours_of": n, "agree": None if ours is None else ours == k, "note": note})
+        out.append(
+            {
+                "claim": f"{m.upper()} has {k} of {PAPER_FITS} test NSE > 1",
+                "paper": k,
+                "ours": ours,
+                "ours_of": n,
+                "agree": None if ours is None else ours == k,
+                "note": note,
+            }
+        )
     meds = {m: s["test"]["median"] for m, s in stats.items()}
     lowest = min(meds, key=meds.get)
     sig = all(p["ci_excludes_zero"] and p["median"] > 0 for p in paired.values()) if paired else False
-    out.append({"claim": f"{reference.upper()} has the lowest median test NSE", "paper": reference,
-                "ours": lowest, "agree": lowest == reference,
-                "note": "every paired median difference > 0 with its 95% CI excluding 0" if sig
-                else "not every paired median difference is significantly > 0"})
+    out.append(
+        {
+            "claim": f"{reference.upper()} has the lowest median test NSE",
+            "paper": reference,
+            "ours": lowest,
+            "agree": lowest == reference,
+            "note": "every paired median difference > 0 with its 95% CI excluding 0"
+            if sig
+            else "not every paired median difference is significantly > 0",
+        }
+    )
     if {"lkis", "skel", "soc"} <= set(stats):
         top = max(s["test"]["n_above_1"] for s in stats.values())
         worst = [m for m in stats if stats[m]["test"]["n_above_1"] == top]
-        out.append({"claim": "LKIS alone has the most test NSE > 1 (derived from 15 vs 1 vs 0)", "paper": "lkis",
-                    "ours": ", ".join(worst) + (f" (tie at {top})" if len(worst) > 1 else f" ({top})"),
-                    "agree": worst == ["lkis"]})
+        out.append(
+            {
+                "claim": "LKIS alone has the most test NSE > 1 (derived from 15 vs 1 vs 0)",
+                "paper": "lkis",
+                "ours": ", ".join(worst) + (f" (tie at {top})" if len(worst) > 1 else f" ({top})"),
+                "agree": worst == ["lkis"],
+            }
+        )
     return out
 
 
@@ -131,12 +163,23 @@ def compare(records: dict[str, list[dict]], reference: str, n_boot: int, seed: i
     """comparison.json content from paired records (same fit order in every run)."""
     vals = {m: {s: np.array([float(r[k]) for r in rs]) for s, k in SPLITS.items()} for m, rs in records.items()}
     stats = {m: {s: describe(v) for s, v in d.items()} for m, d in vals.items()}
-    paired = {m: {"metric": "test nse", "difference": f"{m} - {reference}",
-                  **paired_comparison(vals[m]["test"], vals[reference]["test"], n_boot=n_boot, seed=seed)}
-              for m in vals if m != reference}
+    paired = {
+        m: {
+            "metric": "test nse",
+            "difference": f"{m} - {reference}",
+            **paired_comparison(vals[m]["test"], vals[reference]["test"], n_boot=n_boot, seed=seed),
+        }
+        for m in vals
+        if m != reference
+    }
     n = len(next(iter(records.values())))
-    return {"reference": reference, "n_pairs": n, "methods": stats, "paired": paired,
-            "claims": claims(stats, paired, reference, n)}
+    return {
+        "reference": reference,
+        "n_pairs": n,
+        "methods": stats,
+        "paired": paired,
+        "claims": claims(stats, paired, reference, n),
+    }
 
 
 def _verdict(agree) -> str:
@@ -146,27 +189,42 @@ def _verdict(agree) -> str:
 def markdown(doc: dict) -> str:
     """comparison.md: per-method table, paired differences, claims with agree / disagree."""
     names = " vs ".join(m.upper() for m in doc["methods"])
-    lines = [f"# Fig. 4(a,b): {names} ({doc['n_pairs']} paired fits)", "",
-             "| method | split | n | median | mean | max | NSE > 1 |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Fig. 4(a,b): {names} ({doc['n_pairs']} paired fits)",
+        "",
+        "| method | split | n | median | mean | max | NSE > 1 |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for m, per in doc["methods"].items():
         for s, v in per.items():
-            lines.append(f"| {m} | {s} | {v['n']} | {v['median']:.4f} | {v['mean']:.4f} | {v['max']:.3g} | {v['n_above_1']} |")
-    lines += ["", f"Paired test NSE differences (method − {doc['reference']}, per fit; 95% percentile bootstrap CI "
-                  "of the median, Wilcoxon signed-rank two-sided p):", "",
-              "| difference | n | median | 95% CI | CI excludes 0 | fits where method is lower | Wilcoxon p |",
-              "|---|---|---|---|---|---|---|"]
+            lines.append(
+                f"| {m} | {s} | {v['n']} | {v['median']:.4f} | {v['mean']:.4f} | {v['max']:.3g} | {v['n_above_1']} |"
+            )
+    lines += [
+        "",
+        f"Paired test NSE differences (method − {doc['reference']}, per fit; 95% percentile bootstrap CI "
+        "of the median, Wilcoxon signed-rank two-sided p):",
+        "",
+        "| difference | n | median | 95% CI | CI excludes 0 | fits where method is lower | Wilcoxon p |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for p in doc["paired"].values():
-        lines.append(f"| {p['difference']} | {p['n']} | {p['median']:+.4f} | [{p['lo']:+.4f}, {p['hi']:+.4f}] "
-                     f"| {'yes' if p['ci_excludes_zero'] else 'no'} | {p['fraction_values_lower']:.0%} "
-                     f"| {p['wilcoxon_p']:.3g} |")
+        lines.append(
+            f"| {p['difference']} | {p['n']} | {p['median']:+.4f} | [{p['lo']:+.4f}, {p['hi']:+.4f}] "
+            f"| {'yes' if p['ci_excludes_zero'] else 'no'} | {p['fraction_values_lower']:.0%} "
+            f"| {p['wilcoxon_p']:.3g} |"
+        )
     lines += ["", "Paper's claims vs ours:", "", "| claim | paper | ours | verdict |", "|---|---|---|---|"]
     for c in doc["claims"]:
         ours = c["ours"] if "ours_of" not in c or c["ours"] is None else f"{c['ours']} of {c['ours_of']}"
         note = f" ({c['note']})" if c.get("note") else ""
         lines.append(f"| {c['claim']} | {c['paper']} | {ours}{note} | {_verdict(c['agree'])} |")
     if doc["n_pairs"] != PAPER_FITS:
-        lines += ["", f"Note: {doc['n_pairs']} fits here, not the paper's {PAPER_FITS}: outlier counts are not "
-                      "directly comparable."]
+        lines += [
+            "",
+            f"Note: {doc['n_pairs']} fits here, not the paper's {PAPER_FITS}: outlier counts are not "
+            "directly comparable.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -185,15 +243,21 @@ def main(argv=None) -> int:
     try:
         dirs = parse_runs(args.run, args.reference)
         keys, records = pair_records({m: load_records(d) for m, d in dirs.items()})
-        doc = {"runs": {m: str(d) for m, d in dirs.items()}, **compare(records, args.reference, args.n_boot, args.seed),
-               "n_boot": args.n_boot, "seed": args.seed}
+        doc = {
+            "runs": {m: str(d) for m, d in dirs.items()},
+            **compare(records, args.reference, args.n_boot, args.seed),
+            "n_boot": args.n_boot,
+            "seed": args.seed,
+        }
     except (ArmImitationError, json.JSONDecodeError) as exc:
         print(f"compare_m1_baselines: error: {exc}", file=sys.stderr)
         return 2
     from arm_imitation.paper.plots import nse_boxplots
 
-    atomic_write_bytes(args.out / "boxplot_nse.png",
-                       nse_boxplots(records, clip=1.0, title=f"Fig. 4(a,b): {len(keys)} paired LASA fits"))
+    atomic_write_bytes(
+        args.out / "boxplot_nse.png",
+        nse_boxplots(records, clip=1.0, title=f"Fig. 4(a,b): {len(keys)} paired LASA fits"),
+    )
     atomic_write_json(args.out / "comparison.json", doc)
     atomic_write_bytes(args.out / "comparison.csv", csv_bytes(doc))
     text = markdown(doc)

@@ -28,16 +28,15 @@ import sys
 import time
 from pathlib import Path
 
-
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from arm_imitation.task import lasa  # noqa: E402
-from arm_imitation.paper.m1 import skel as ml  # noqa: E402
-from arm_imitation.paper.m1 import runner as mb  # noqa: E402
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
 from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
+from arm_imitation.paper.m1 import runner as mb  # noqa: E402
+from arm_imitation.paper.m1 import skel as ml  # noqa: E402
 from arm_imitation.paper.m1.baselines import BASELINES  # noqa: E402
+from arm_imitation.task import lasa  # noqa: E402
 
 METHODS = ("skel", "lkis")
 DEFAULT_SHAPES = ("Angle", "Sine", "WShape", "GShape")
@@ -67,8 +66,9 @@ def check_args(args: argparse.Namespace) -> list[str]:
     if args.fold not in ml.FOLDS:
         raise ConfigError(f"--fold must be one of {list(ml.FOLDS)}, got {args.fold}")
     if not (args.horizon > 0 and args.half_width > 0) or (args.epochs is not None and args.epochs < 1):
-        raise ConfigError(f"need --horizon > 0, --half-width > 0, --epochs >= 1; got {args.horizon}, "
-                          f"{args.half_width}, {args.epochs}")
+        raise ConfigError(
+            f"need --horizon > 0, --half-width > 0, --epochs >= 1; got {args.horizon}, {args.half_width}, {args.epochs}"
+        )
     if args.quick and args.epochs is None:
         args.epochs = QUICK_EPOCHS
     return shapes
@@ -95,10 +95,19 @@ def rollout_records(method: str, fold: ml.FoldData, roll: dict, half_width_mm: f
         end = path[-1, :2]
         final = float(np.linalg.norm(end)) if np.all(np.isfinite(end)) else math.inf
         diverged = not np.all(np.isfinite(path)) or final > float(np.linalg.norm(start))
-        out.append({"shape": fold.shape, "fold": fold.fold, "method": method, "start": "demo" if i == 0 else "perturbed",
-                    "index": i, "start_xy_mm": [float(v) for v in start],
-                    "final_dist_mm": final if math.isfinite(final) else None,
-                    "diverged": bool(diverged), "reached_goal": bool(final < GOAL_FRACTION * extent)})
+        out.append(
+            {
+                "shape": fold.shape,
+                "fold": fold.fold,
+                "method": method,
+                "start": "demo" if i == 0 else "perturbed",
+                "index": i,
+                "start_xy_mm": [float(v) for v in start],
+                "final_dist_mm": final if math.isfinite(final) else None,
+                "diverged": bool(diverged),
+                "reached_goal": bool(final < GOAL_FRACTION * extent),
+            }
+        )
     return out
 
 
@@ -110,12 +119,18 @@ def display_panel(method: str, fold: ml.FoldData, roll: dict, nse: float, recs: 
         return np.clip(np.where(np.isfinite(a), a, np.nan), -lim, lim)
 
     n_div = sum(r["diverged"] for r in recs)
-    return {"test": fold.test, "pred": clip(roll["pred"]), "perturbed": clip(roll["perturbed"]),
-            "title": f"{method.upper()} — {fold.shape} (demo {fold.fold} held out): NSE {nse:.3f}, "
-                     f"{n_div}/{len(recs)} diverged"}
+    return {
+        "test": fold.test,
+        "pred": clip(roll["pred"]),
+        "perturbed": clip(roll["perturbed"]),
+        "title": f"{method.upper()} — {fold.shape} (demo {fold.fold} held out): NSE {nse:.3f}, "
+        f"{n_div}/{len(recs)} diverged",
+    }
 
 
-def run_method(method: str, folds: list[ml.FoldData], args: argparse.Namespace) -> tuple[list[dict], list[dict], list[dict]]:
+def run_method(
+    method: str, folds: list[ml.FoldData], args: argparse.Namespace
+) -> tuple[list[dict], list[dict], list[dict]]:
     """(panels, rollout records, fit records) of one method over all folds."""
     run = train(method, folds, args.epochs, args.seed)
     panels, rolls = [], []
@@ -127,24 +142,37 @@ def run_method(method: str, folds: list[ml.FoldData], args: argparse.Namespace) 
         recs = rollout_records(method, fold, roll, half)
         panels.append(display_panel(method, fold, roll, run.records[i]["nse"], recs))
         rolls += recs
-    fits = [{k: r[k] for k in ("shape", "fold", "nse", "train_nse", "spectral_radius", "epochs")} | {"method": method}
-            for r in run.records]
+    fits = [
+        {k: r[k] for k in ("shape", "fold", "nse", "train_nse", "spectral_radius", "epochs")} | {"method": method}
+        for r in run.records
+    ]
     return panels, rolls, fits
 
 
 def markdown(fits: list[dict], rolls: list[dict], cmd: str) -> str:
-    lines = ["# Fig. 3 equivalent: SKEL vs LKIS from perturbed starts", "", f"Command: `{cmd}`", "",
-             "| shape | method | test NSE | ρ(A) | demo-start final dist (mm) | perturbed diverged | perturbed reached goal |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Fig. 3 equivalent: SKEL vs LKIS from perturbed starts",
+        "",
+        f"Command: `{cmd}`",
+        "",
+        "| shape | method | test NSE | ρ(A) | demo-start final dist (mm) | perturbed diverged "
+        "| perturbed reached goal |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for f in fits:
         rs = [r for r in rolls if (r["shape"], r["method"]) == (f["shape"], f["method"])]
         pert = [r for r in rs if r["start"] == "perturbed"]
         d0 = rs[0]["final_dist_mm"]
-        lines.append(f"| {f['shape']} | {f['method']} | {f['nse']:.4f} | {f['spectral_radius']:.5f} "
-                     f"| {'inf' if d0 is None else f'{d0:.3g}'} | {sum(r['diverged'] for r in pert)}/{len(pert)} "
-                     f"| {sum(r['reached_goal'] for r in pert)}/{len(pert)} |")
-    lines += ["", f"diverged: non-finite or ends farther from the goal than it started; reached goal: final distance "
-                  f"< {GOAL_FRACTION:.0%} of the demo's extent."]
+        lines.append(
+            f"| {f['shape']} | {f['method']} | {f['nse']:.4f} | {f['spectral_radius']:.5f} "
+            f"| {'inf' if d0 is None else f'{d0:.3g}'} | {sum(r['diverged'] for r in pert)}/{len(pert)} "
+            f"| {sum(r['reached_goal'] for r in pert)}/{len(pert)} |"
+        )
+    lines += [
+        "",
+        f"diverged: non-finite or ends farther from the goal than it started; reached goal: final distance "
+        f"< {GOAL_FRACTION:.0%} of the demo's extent.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -165,9 +193,18 @@ def main(argv=None) -> int:
     rolls = [r for m in METHODS for r in results[m][1]]
     fits = [f for i in range(len(folds)) for f in (results[m][2][i] for m in METHODS)]
     cmd = " ".join(["python", "tools/fig3_skel_vs_lkis.py", *(sys.argv[1:] if argv is None else argv)])
-    doc = {"command": cmd, "shapes": shapes, "fold": args.fold, "epochs": args.epochs, "horizon": args.horizon,
-           "half_width_fraction": args.half_width, "seed": args.seed, "wall_seconds": time.perf_counter() - t0,
-           "fits": fits, "rollouts": rolls}
+    doc = {
+        "command": cmd,
+        "shapes": shapes,
+        "fold": args.fold,
+        "epochs": args.epochs,
+        "horizon": args.horizon,
+        "half_width_fraction": args.half_width,
+        "seed": args.seed,
+        "wall_seconds": time.perf_counter() - t0,
+        "fits": fits,
+        "rollouts": rolls,
+    }
     atomic_write_bytes(args.out / "fig3_skel_vs_lkis.png", rollout_panels(panels, ncols=len(METHODS)))
     atomic_write_json(args.out / "fig3.json", doc)
     text = markdown(fits, rolls, cmd)

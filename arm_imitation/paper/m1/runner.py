@@ -75,9 +75,15 @@ def run_skel(folds: Sequence[FoldData], cfg: SkelConfig) -> BenchmarkRun:
         model.load_state_dict(state)
         run.models.append((model, idx))
         for i, r in zip(idx, recs):
-            records[i] = {**r, "method": "skel", "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
-                          "epochs": cfg.epochs, "batch": b, "batch_size": len(idx),
-                          "train_seconds": seconds / len(idx)}
+            records[i] = {
+                **r,
+                "method": "skel",
+                "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
+                "epochs": cfg.epochs,
+                "batch": b,
+                "batch_size": len(idx),
+                "train_seconds": seconds / len(idx),
+            }
     run.wall_seconds = time.perf_counter() - start
     return run
 
@@ -109,11 +115,22 @@ def summarize(records: Sequence[dict]) -> dict:
     per_shape = {}
     for s in dict.fromkeys(r["shape"] for r in records):
         v = np.array([r["nse"] for r in records if r["shape"] == s])
-        per_shape[s] = {"n": int(v.size), "median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)),
-                        "q75": float(np.quantile(v, 0.75)), "max": float(v.max())}
-    return {"count": int(nses.size), "nse_median": float(np.median(nses)), "nse_mean": float(nses.mean()),
-            "nse_max": float(nses.max()), "n_nse_above_1": int((nses > 1).sum()),
-            "pos_rmse_mm_median": float(np.median(rmse)), "pos_rmse_mm_mean": float(rmse.mean()),
-            "train_nse_median": float(np.median([r["train_nse"] for r in records])),
-            "spectral_radius_max": float(max(r["spectral_radius"] for r in records)),
-            "per_shape": per_shape}
+        per_shape[s] = {
+            "n": int(v.size),
+            "median": float(np.median(v)),
+            "q25": float(np.quantile(v, 0.25)),
+            "q75": float(np.quantile(v, 0.75)),
+            "max": float(v.max()),
+        }
+    return {
+        "count": int(nses.size),
+        "nse_median": float(np.median(nses)),
+        "nse_mean": float(nses.mean()),
+        "nse_max": float(nses.max()),
+        "n_nse_above_1": int((nses > 1).sum()),
+        "pos_rmse_mm_median": float(np.median(rmse)),
+        "pos_rmse_mm_mean": float(rmse.mean()),
+        "train_nse_median": float(np.median([r["train_nse"] for r in records])),
+        "spectral_radius_max": float(max(r["spectral_radius"] for r in records)),
+        "per_shape": per_shape,
+    }

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from arm_imitation.task import lasa
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.converse import converse_stable, least_squares_A, shrink_to_schur
 from arm_imitation.koopman.fit import adam_full_batch, warmup_cosine
 from arm_imitation.koopman.m1 import M1, M1Config
 from arm_imitation.koopman.rollout import power_rollout
+from arm_imitation.task import lasa
 
 N_X = 4
 FOLDS = tuple(range(lasa.N_DEMOS))
@@ -83,8 +83,10 @@ class FitExecution:
     def check_execution(self) -> None:
         """ConfigError unless batch_size >= 1, workers >= 1 and threads is None or >= 1."""
         if self.batch_size < 1 or self.workers < 1 or (self.threads is not None and self.threads < 1):
-            raise ConfigError(f"need batch_size >= 1, workers >= 1 and threads None or >= 1; got "
-                              f"{self.batch_size}, {self.workers}, {self.threads}")
+            raise ConfigError(
+                f"need batch_size >= 1, workers >= 1 and threads None or >= 1; got "
+                f"{self.batch_size}, {self.workers}, {self.threads}"
+            )
 
 
 @dataclass
@@ -136,15 +138,26 @@ class SkelConfig(FitExecution):
             raise ConfigError(f"unknown init {self.init!r}; valid: {list(INITS)}")
         if self.decoder_init not in DECODER_INITS:
             raise ConfigError(f"unknown decoder_init {self.decoder_init!r}; valid: {list(DECODER_INITS)}")
-        if not (self.epochs >= 1 and self.lr > 0 and 0 < self.lr_final_ratio <= 1
-                and self.warmup_epochs >= 0 and self.window_starts >= 1 and self.window_step >= 1):
-            raise ConfigError(f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, warmup_epochs >= 0, "
-                              f"window_starts >= 1, window_step >= 1; got {self.epochs}, {self.lr}, "
-                              f"{self.lr_final_ratio}, {self.warmup_epochs}, {self.window_starts}, {self.window_step}")
-        if not (0 < self.rho_init < 1 and self.lstsq_norm > 0 and self.identity_offset > 0
-                and self.feature_init_scale > 0):
-            raise ConfigError(f"need 0 < rho_init < 1, lstsq_norm > 0, identity_offset > 0, feature_init_scale > 0; "
-                              f"got {self.rho_init}, {self.lstsq_norm}, {self.identity_offset}, {self.feature_init_scale}")
+        if not (
+            self.epochs >= 1
+            and self.lr > 0
+            and 0 < self.lr_final_ratio <= 1
+            and self.warmup_epochs >= 0
+            and self.window_starts >= 1
+            and self.window_step >= 1
+        ):
+            raise ConfigError(
+                f"need epochs >= 1, lr > 0, 0 < lr_final_ratio <= 1, warmup_epochs >= 0, "
+                f"window_starts >= 1, window_step >= 1; got {self.epochs}, {self.lr}, "
+                f"{self.lr_final_ratio}, {self.warmup_epochs}, {self.window_starts}, {self.window_step}"
+            )
+        if not (
+            0 < self.rho_init < 1 and self.lstsq_norm > 0 and self.identity_offset > 0 and self.feature_init_scale > 0
+        ):
+            raise ConfigError(
+                f"need 0 < rho_init < 1, lstsq_norm > 0, identity_offset > 0, feature_init_scale > 0; "
+                f"got {self.rho_init}, {self.lstsq_norm}, {self.identity_offset}, {self.feature_init_scale}"
+            )
         self.hidden = tuple(int(h) for h in self.hidden)
 
 
@@ -166,8 +179,19 @@ def pack(folds: Sequence[FoldData], starts: Sequence[int] = (0,)) -> tuple[torch
 def build_model(folds: Sequence[FoldData], cfg: SkelConfig) -> M1:
     """Untrained batched M1, one model per fold, seeded per fold (``fit_seed``)."""
     seeds = tuple(fit_seed(cfg.seed, f.shape, f.fold) for f in folds)
-    return M1(M1Config(n_models=len(folds), n_x=N_X, n_z=cfg.n_z, hidden=cfg.hidden, eps=cfg.eps,
-                       alpha_rec=cfg.alpha_rec, decoder="learned", anchor_decoder=True, seed=seeds))
+    return M1(
+        M1Config(
+            n_models=len(folds),
+            n_x=N_X,
+            n_z=cfg.n_z,
+            hidden=cfg.hidden,
+            eps=cfg.eps,
+            alpha_rec=cfg.alpha_rec,
+            decoder="learned",
+            anchor_decoder=True,
+            seed=seeds,
+        )
+    )
 
 
 @torch.no_grad()
@@ -231,8 +255,9 @@ def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -
             bar.update(1)
             bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
 
-    history = adam_full_batch(model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr,
-                              lambda ep: lr_factor(ep, cfg), tick)
+    history = adam_full_batch(
+        model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr, lambda ep: lr_factor(ep, cfg), tick
+    )
     if bar is not None:
         bar.close()
     return model, history
@@ -280,9 +305,17 @@ def score(model: M1, folds: Sequence[FoldData]) -> list[dict]:
     for e, f in enumerate(folds):
         T = len(f.test)
         train = [nse(x_train[e, j, : len(x)], x * f.scale) for j, x in enumerate(f.train)]
-        out.append({"shape": f.shape, "fold": f.fold, "nse": nse(x_test[e, :T], f.test),
-                    "pos_rmse_mm": pos_rmse(x_test[e, :T], f.test), "spectral_radius": float(rho[e]),
-                    "train_nse": float(np.mean(train)), "n_test_samples": T})
+        out.append(
+            {
+                "shape": f.shape,
+                "fold": f.fold,
+                "nse": nse(x_test[e, :T], f.test),
+                "pos_rmse_mm": pos_rmse(x_test[e, :T], f.test),
+                "spectral_radius": float(rho[e]),
+                "train_nse": float(np.mean(train)),
+                "n_test_samples": T,
+            }
+        )
     return out
 
 
@@ -296,8 +329,9 @@ def perturbed_starts(fold: FoldData, half_width_mm: float, n_side: int = 3) -> n
     return starts
 
 
-def perturbed_rollouts(model: M1, folds: Sequence[FoldData], e: int, half_width_mm: float,
-                       horizon: float = 2.0) -> dict:
+def perturbed_rollouts(
+    model: M1, folds: Sequence[FoldData], e: int, half_width_mm: float, horizon: float = 2.0
+) -> dict:
     """Fig. 3-style rollouts of fit ``e`` of a batch: from the test start and from a grid of
     perturbed starts, for ceil(horizon × T_test) steps. Returns test (T, 4), pred (T', 4),
     perturbed (9, T', 4) (mm, mm/s) and final_dist_mm (9,) = |p̂| at the last step (goal = origin)."""
@@ -307,5 +341,9 @@ def perturbed_rollouts(model: M1, folds: Sequence[FoldData], e: int, half_width_
     x0 = np.zeros((len(folds), len(starts), N_X))
     x0[e] = starts
     sims = simulate(model, folds, x0, steps)[e]
-    return {"test": fold.test, "pred": sims[0], "perturbed": sims[1:],
-            "final_dist_mm": np.linalg.norm(sims[1:, -1, :2], axis=-1)}
+    return {
+        "test": fold.test,
+        "pred": sims[0],
+        "perturbed": sims[1:],
+        "final_dist_mm": np.linalg.norm(sims[1:, -1, :2], axis=-1),
+    }
