@@ -6,8 +6,9 @@ import numpy as np
 import torch
 from train_fixtures import SHAPE, tiny_demos
 
+from arm_imitation.learn import policies
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
-from arm_imitation.learn.policies import m2 as methods
+from arm_imitation.learn.policies import bc
 from arm_imitation.learn.policies.bc import BC, BCConfig
 
 
@@ -47,8 +48,8 @@ def test_bc_learns_the_expert_torque_on_real_demos():
     torch.set_num_threads(1)
     data = load_dataset(tiny_demos() / SHAPE, DatasetConfig())
     model = BC(BCConfig(seed=0))
-    batch = methods.expand(padded(data.train_episodes, data.norm), 1)
-    loss = methods.loss_fn(model, "bc", batch)
+    batch = policies.expand(padded(data.train_episodes, data.norm), 1)
+    loss = bc.loss_fn(model, batch)
     opt = torch.optim.Adam(model.parameters(), lr=1e-2)
     first = float(loss()["total"].detach())
     for _ in range(150):

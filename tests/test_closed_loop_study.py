@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.paper.closed_loop.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_argv
+from arm_imitation.paper.closed_loop.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,18 +22,15 @@ def _tool():
     return report
 
 
-def test_parse_method_specs_map_to_train_policy_flags():
+def test_parse_method_specs_map_to_train_settings():
     assert parse_method("bc") == MethodSpec("bc", "bc", ())
-    spec = parse_method("m2_linear:c1=10,n-z=12")
-    assert spec.name == "m2_linear" and spec.flags == ("--c1", "10", "--n-z", "12")
-    assert spec.slug == "m2_linear-c1=10-n-z=12"
+    spec = parse_method("m2_linear:c1=10,n-z=12,s-max=none")
+    assert spec.name == "m2_linear" and spec.options == (("c1", 10.0), ("n_z", 12), ("s_max", None))
+    assert spec.slug == "m2_linear-c1=10-n-z=12-s-max=none"
     job = Job("Angle", "vertical", spec, 3, 5)
-    argv = train_argv(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
-    from arm_imitation.cli.train_policy import build_parser, settings_from_args
-
-    s = settings_from_args(build_parser().parse_args(argv))
-    assert (s.method, s.alpha, s.c[0], s.n_z, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, (5,), 3)
-    assert s.out == Path("W/runs/vertical/Angle/m2_linear-c1=10-n-z=12/s3_f5")
+    s = train_settings(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
+    assert (s.method, s.alpha, s.c1, s.n_z, s.s_max, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, None, (5,), 3)
+    assert s.out == Path("W/runs/vertical/Angle/m2_linear-c1=10-n-z=12-s-max=none/s3_f5")
 
 
 @pytest.mark.parametrize("bad", ["m3", "bc:c9=1", "m2_linear:c1", "bc:seed=2"])
@@ -56,7 +53,8 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
     proc = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "tools" / "closed_loop_study.py"),
+            "-m",
+            "arm_imitation.paper.closed_loop.report",
             "--quick",
             "--methods",
             "m2_coupling",

@@ -28,8 +28,26 @@ class Quadratic(torch.nn.Module):
 
 
 def test_adam_full_batch_minimises_and_reports_per_model_loss():
-    m, seen = Quadratic(), []
-    hist = adam_full_batch(m, lambda: (m.w**2).sum(), 300, 0.1, lambda ep: 1.0, lambda ep, v: seen.append((ep, v)))
-    assert len(hist) == 300 and [e for e, _ in seen] == list(range(300)) and [v for _, v in seen] == hist
+    m = Quadratic()
+    hist = adam_full_batch(m, lambda: (m.w**2).sum(), 300, 0.1, lambda ep: 1.0)
+    assert len(hist) == 300
     assert hist[0] == pytest.approx((9 + 4) / 2) and float(m.w.detach().abs().max()) < 1e-2
     assert math.isfinite(hist[-1]) and hist[-1] < 1e-3 * hist[0]
+
+
+def test_adam_full_batch_equals_adam_with_a_lambda_schedule_bitwise():
+    """The shared loop reproduces torch's Adam + LambdaLR exactly (same parameters, same losses)."""
+    sched = lambda ep: warmup_cosine(ep, 40, 5, 0.01)  # noqa: E731
+    a, b = Quadratic(), Quadratic()
+    hist = adam_full_batch(a, lambda: (a.w**4).sum(), 40, 0.05, sched)
+    opt = torch.optim.Adam(b.parameters(), lr=0.05)
+    lr = torch.optim.lr_scheduler.LambdaLR(opt, sched)
+    ref = []
+    for _ in range(40):
+        opt.zero_grad(set_to_none=True)
+        loss = (b.w**4).sum()
+        loss.backward()
+        opt.step()
+        lr.step()
+        ref.append(loss.item() / b.n_models)
+    assert hist == ref and torch.equal(a.w, b.w)

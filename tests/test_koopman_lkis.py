@@ -107,9 +107,8 @@ def test_training_reduces_loss_and_freezes_on_training_data():
     X = torch.stack([x0[:, :1] * torch.exp(-t) * torch.cos(2 * t), x0[:, 1:] * torch.exp(-t) + 0 * t], -1)
     X = X.expand(2, *X.shape).contiguous()  # (2, 2, 16, 2)
     model = LKIS(LKISConfig(n_models=2, n_x=2, n_z=5, hidden=(8,), seed=0, alpha_rec=1.0))
-    seen = []
-    hist = train_lkis(model, X, None, LKISTrainConfig(epochs=60, lr=1e-2), callback=lambda ep, v: seen.append(ep))
-    assert len(hist) == 60 and seen == list(range(60)) and hist[-1] < hist[0]
+    hist = train_lkis(model, X, None, LKISTrainConfig(epochs=60, lr=1e-2))
+    assert len(hist) == 60 and hist[-1] < hist[0]
     assert all(np.isfinite(hist)) and bool(model.frozen.all())
     with torch.no_grad():
         np.testing.assert_allclose(

@@ -12,10 +12,10 @@ import torch
 from train_fixtures import SHAPE, tiny_demos, trained_run
 
 from arm_imitation.errors import CheckpointError, DataShapeError
+from arm_imitation.learn import policies
 from arm_imitation.learn.checkpoint import load_policy_files
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset
 from arm_imitation.learn.deploy import load_policy
-from arm_imitation.learn.policies import m2 as methods
 
 RUNS = {
     "m2_coupling": {},
@@ -44,12 +44,12 @@ def test_act_equals_the_torch_policy(run, data):
     name, path = run
     pol = load_policy(path)
     cfg, tens = load_policy_files(path)
-    model = methods.rebuild(cfg, tens)
+    model = policies.rebuild(cfg, tens)
     q, qd = _states(data)
     x = pol.state(q, qd)
     with torch.no_grad():
         x_n = torch.from_numpy(x / pol.x_scale)[None]
-        ref = methods.torch_policy(model, cfg["method"], x_n)[0].numpy() * pol.u_scale
+        ref = policies.kind(cfg["method"]).torch_policy(model, x_n)[0].numpy() * pol.u_scale
     tau = pol.act(q, qd)
     assert tau.shape == (50, 2)
     assert np.allclose(tau, ref, rtol=1e-12, atol=1e-12)

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 from train_fixtures import SHAPE, tiny_demos, tiny_settings, trained_run
 
-from arm_imitation.cli.train_policy import EXIT_INTERRUPTED, main, train
+from arm_imitation.cli.train_policy import main
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.learn.checkpoint import RESUME_FILE, WEIGHTS_FILE
+from arm_imitation.learn.training import EXIT_INTERRUPTED, train
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -48,7 +48,7 @@ def tiny_settings(out: Path, **kw):
 def trained_run(name: str, **kw) -> Path:
     """A finished run directory, trained once per session per name."""
     if name not in _CACHE:
-        from arm_imitation.cli.train_policy import train
+        from arm_imitation.learn.training import train
 
         out = Path(tempfile.mkdtemp(prefix=f"arm_imitation_run_{name}_")) / "run"
         code, _ = train(tiny_settings(out, **kw))

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from arm_imitation.learn.deploy import load_policy  # noqa: E402
+from arm_imitation.learn.deploy import load_policy
 
 
 def per_call_us(fn, reps: int) -> float:

@@ -21,12 +21,12 @@ from pathlib import Path
 
 os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
-from arm_imitation.sim.arm import Arm, ArmConfig  # noqa: E402
-from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep  # noqa: E402
-from arm_imitation.viz.observer import RerunConfig, RerunObserver  # noqa: E402
+from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
+from arm_imitation.viz.observer import RerunConfig, RerunObserver
 
 GOAL_Q = np.array([0.4, 1.2])
 

@@ -36,10 +36,10 @@ from arm_imitation.sim.plant import plant_from_demo
 
 def make_run(tmp: Path, iters: int) -> tuple[Path, Path]:
     """Record Angle demos 0..2 (with excitation) and train a small M2 policy; (run dir, demo dir)."""
-    from arm_imitation.cli.train_policy import train
     from arm_imitation.data.augment import AugmentConfig
     from arm_imitation.data.recorder import DemoRecorder, RecordConfig
     from arm_imitation.learn.config import TrainSettings
+    from arm_imitation.learn.training import train
 
     rec = DemoRecorder(RecordConfig(augment=AugmentConfig(n_noise=1, n_perturb=1, n_goal=1)))
     for k in range(3):

@@ -14,8 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from arm_imitation.cli.train_policy import train  # noqa: E402
-from arm_imitation.learn.config import TrainSettings  # noqa: E402
+from arm_imitation.learn.config import TrainSettings
+from arm_imitation.learn.training import train
 
 
 def record_default(shape: str) -> Path:

@@ -9,32 +9,23 @@ simulation, so a bad mapping writes nothing. Exit codes: 0 ok, 1 simulation/satu
 from __future__ import annotations
 
 import argparse
-import multiprocessing
-import os
 import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
 
-from tqdm import tqdm
-
 from arm_imitation.atomic import atomic_write_json
+from arm_imitation.cli.common import run_command
 from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
-from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
+from arm_imitation.data.recorder import RecordConfig
+from arm_imitation.data.recording import default_workers, record, remove_stale
 from arm_imitation.data.summary import format_table, summarize, worst_clean
-from arm_imitation.errors import ArmImitationError, ConfigError, SimulationError, TorqueSaturationError
+from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
 from arm_imitation.sim.arm import VARIANTS, ArmConfig
 from arm_imitation.sim.expert import ExpertConfig
 from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
 from arm_imitation.task.reference import ReferenceConfig
 from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
-
-
-def _default_workers() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     aug.add_argument("--goal-radius", type=float, default=0.015, help="m, goal offset radius")
     aug.add_argument("--goal-duration", type=float, default=2.0, help="s per goal-regulation episode")
     p.add_argument("--seed", type=int, default=0, help="run seed (each episode derives its own)")
-    p.add_argument("--workers", type=int, default=_default_workers(), help="processes")
+    p.add_argument("--workers", type=int, default=default_workers(), help="processes")
     p.add_argument("--summary-json", type=Path, metavar="PATH", help="also write the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -131,85 +122,12 @@ def _selection(args: argparse.Namespace) -> tuple[list[str], list[int]]:
     return shapes, demos
 
 
-_RECORDER: DemoRecorder | None = None
-
-
-def _init_worker(cfg: RecordConfig, xml: str) -> None:
-    global _RECORDER
-    _RECORDER = DemoRecorder(cfg, xml)
-
-
-def _task(job: tuple[str, int, str]) -> list[EpisodeStats]:
-    shape, k, out = job
-    return _RECORDER.record(shape, k, Path(out))
-
-
-def record(
-    cfg: RecordConfig, shapes: list[str], demos: list[int], out: Path, workers: int = 1, progress: bool = True
-) -> list[EpisodeStats]:
-    """Check every (shape, demo), then record them on ``workers`` processes; stats of every file."""
-    plans = {(s, k): plan_demo(cfg, s, k) for s in shapes for k in demos}  # fails before writing
-    jobs = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
-    jobs = [(s, k, str(out)) for s, k in jobs]
-    recorder = DemoRecorder(cfg)
-    rows: list[EpisodeStats] = []
-    bar = tqdm(total=len(jobs), unit="demo", desc="record-demos", disable=not progress)
-    if workers <= 1 or len(jobs) == 1:
-        _init_worker(cfg, recorder.arm.xml)
-        for job in jobs:
-            rows += _task(job)
-            bar.update()
-    else:
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ctx.Pool(min(workers, len(jobs)), _init_worker, (cfg, recorder.arm.xml)) as pool:
-            for result in pool.imap_unordered(_task, jobs):
-                rows += result
-                bar.update()
-    bar.close()
-    return sorted(rows, key=lambda r: (SHAPES.index(r.shape), r.demo_index, r.tag != "clean", r.tag))
-
-
-def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[EpisodeStats]) -> list[Path]:
-    """Delete episode files of the recorded (shape, demo) pairs that this run did not write.
-
-    E.g. ``demo_3_noise1.mcap`` left by an earlier run with more augmentation: a folder mixing runs
-    with other settings would be a silently inconsistent dataset. Other demos' files are kept.
-    """
-    written = {Path(r.file).resolve() for r in rows}
-    candidates = [
-        p
-        for s in shapes
-        for k in demos
-        for p in sorted([*(out / s).glob(f"demo_{k}.mcap"), *(out / s).glob(f"demo_{k}_*.mcap")])
-    ]
-    stale = [p for p in candidates if p.resolve() not in written]
-    for path in stale:
-        path.unlink()
-    return stale
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of `record-demos`; returns the process exit code."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help or a usage error
-        return int(exc.code or 0)
-    try:
-        cfg = config_from_args(args)
-        shapes, demos = _selection(args)
-        start = time.perf_counter()
-        rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress)
-        wall = time.perf_counter() - start
-    except (SimulationError, TorqueSaturationError) as exc:
-        print(f"record-demos: simulation failed: {exc}", file=sys.stderr)
-        return 1
-    except ArmImitationError as exc:
-        print(f"record-demos: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"record-demos: cannot write: {exc}", file=sys.stderr)
-        return 1
+def _record(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    shapes, demos = _selection(args)
+    start = time.perf_counter()
+    rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress)
+    wall = time.perf_counter() - start
     stale = remove_stale(args.out, shapes, demos, rows)
     table = summarize(rows)
     print(format_table(table, cfg.arm.torque_limits))
@@ -219,17 +137,21 @@ def main(argv: list[str] | None = None) -> int:
         f"tracking {w.shape} demo {w.demo_index}: {1e3 * w.rms_error:.3f} mm RMS"
     )
     if args.summary_json:
-        atomic_write_json(
-            args.summary_json,
-            {
-                "wall_time_s": wall,
-                "config": asdict(cfg),
-                "shapes": table,
-                "episodes": [asdict(r) for r in rows],
-                "argv": argv or sys.argv[1:],
-            },
-        )
+        summary = {
+            "wall_time_s": wall,
+            "config": asdict(cfg),
+            "shapes": table,
+            "episodes": [asdict(r) for r in rows],
+            "argv": sys.argv[1:],
+        }
+        atomic_write_json(args.summary_json, summary)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `record-demos`; returns the process exit code."""
+    failures = (((SimulationError, TorqueSaturationError), "simulation failed"),)
+    return run_command(build_parser(), argv, _record, failures=failures)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from arm_imitation.errors import ArmImitationError, CheckpointError, ConfigError
+from arm_imitation.cli.common import run_command
+from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 from arm_imitation.eval.scoring import Criteria
 
@@ -155,22 +156,9 @@ def run(args: argparse.Namespace) -> dict:
     return metrics
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of `rollout-policy`; returns the process exit code."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help or a usage error (argparse lists the valid choices)
-        return int(exc.code or 0)
+def _rollout(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    try:
-        metrics = run(args)
-    except ArmImitationError as exc:
-        print(f"rollout-policy: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"rollout-policy: cannot read/write: {exc}", file=sys.stderr)
-        return 1
+    metrics = run(args)
     _print_table(metrics["aggregate"], metrics["plant_check"], metrics["policies"])
     failed = [k for k, c in metrics["plant_check"].items() if not c["passed"]]
     if failed:
@@ -181,6 +169,11 @@ def main(argv: list[str] | None = None) -> int:
         f"metrics {args.out / 'metrics.json'}{where}"
     )
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `rollout-policy`; returns the process exit code."""
+    return run_command(build_parser(), argv, _rollout)
 
 
 if __name__ == "__main__":

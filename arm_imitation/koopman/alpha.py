@@ -14,12 +14,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
 from arm_imitation.errors import ConfigError, DataShapeError
 
-from .nets import ACTIVATIONS, BatchedMLP
+from .nets import ACTIVATIONS, BatchedMLP, NumpyMLP
 
 ALPHAS = ("linear", "coupling")
 S_MODES = ("normalized", "free")
@@ -51,6 +52,21 @@ class AlphaConfig:
             raise ConfigError(f"s_max must be > 0 or None, got {self.s_max}")
         if any(h < 1 for h in self.hidden):
             raise ConfigError(f"hidden widths must be >= 1, got {self.hidden}")
+
+
+def coupling_scale_shift(out, out0, u_eq, cfg: AlphaConfig, tanh):
+    """(s, h) of the coupling layer from the network output ``out`` (..., 2 n_u) = (ŝ, ĥ), its value
+    at x = 0 ``out0`` (broadcastable; None when neither normalised nor anchored), the equilibrium
+    torque ``u_eq`` (broadcastable, n_u) and ``cfg``; ``tanh`` is torch.tanh or np.tanh, so the torch
+    model and the numpy deployment path evaluate one formula."""
+    m = u_eq.shape[-1]
+    s_hat, h = out[..., :m], out[..., m:]
+    if cfg.s_mode == "normalized":
+        s_hat = s_hat - out0[..., :m]
+    if cfg.anchored:
+        h = h - out0[..., m:] + u_eq
+    s = s_hat if cfg.s_max is None else cfg.s_max * tanh(s_hat / cfg.s_max)
+    return s, h
 
 
 def _bcast(t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
@@ -91,16 +107,10 @@ class Alpha(nn.Module):
         if self.net is None:
             off = _bcast(self.u_eq, x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
             return torch.zeros(*x.shape[:-1], self.n_u, dtype=x.dtype), off.expand(*x.shape[:-1], self.n_u)
-        out = self.net(x)
-        s_hat, h = out[..., : self.n_u], out[..., self.n_u :]
+        out0 = None
         if cfg.s_mode == "normalized" or cfg.anchored:
             out0 = _bcast(self.net(torch.zeros(x.shape[0], 1, self.n_x, dtype=x.dtype))[:, 0], x)
-            if cfg.s_mode == "normalized":
-                s_hat = s_hat - out0[..., : self.n_u]
-            if cfg.anchored:
-                h = h - out0[..., self.n_u :] + _bcast(self.u_eq, x)
-        s = s_hat if cfg.s_max is None else cfg.s_max * torch.tanh(s_hat / cfg.s_max)
-        return s, h
+        return coupling_scale_shift(self.net(x), out0, _bcast(self.u_eq, x), cfg, torch.tanh)
 
     def forward(self, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         s, off = self.scale_shift(x)
@@ -110,3 +120,34 @@ class Alpha(nn.Module):
         """v = (u − offset(x)) ⊙ exp(−s(x)): exact inverse of forward."""
         s, off = self.scale_shift(x)
         return (u - off) * torch.exp(-s)
+
+    @torch.no_grad()
+    def numpy(self, index: int = 0) -> NumpyAlpha:
+        """α of model ``index`` in numpy (same parameters, same formula)."""
+        net = self.net.numpy(index) if self.net is not None else None
+        out0 = net(np.zeros((1, self.n_x)))[0] if net is not None else None
+        return NumpyAlpha(self.config, net, out0, self.u_eq[index].numpy().copy())
+
+
+class NumpyAlpha:
+    """α of one model in numpy: ``alpha(x (B, n_x), v (B, n_u)) -> u (B, n_u)`` and ``inverse(x, u)``."""
+
+    def __init__(self, config: AlphaConfig, net: NumpyMLP | None, out0: np.ndarray | None, u_eq: np.ndarray):
+        self.config, self.net, self.out0, self.u_eq = config, net, out0, u_eq
+
+    def scale_shift(self, x: np.ndarray) -> tuple[np.ndarray | float, np.ndarray]:
+        """(s(x), offset(x)) with u = v ⊙ exp(s) + offset (s = 0 for the linear α)."""
+        if self.net is None:
+            return 0.0, (self.u_eq if self.config.use_u_eq else np.zeros_like(self.u_eq))
+        return coupling_scale_shift(self.net(x), self.out0, self.u_eq, self.config, np.tanh)
+
+    def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        if self.net is None:
+            return v + self.u_eq if self.config.use_u_eq else v
+        s, h = self.scale_shift(x)
+        return v * np.exp(s) + h
+
+    def inverse(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """v = (u − offset(x)) ⊙ exp(−s(x))."""
+        s, off = self.scale_shift(x)
+        return (u - off) * np.exp(-s)

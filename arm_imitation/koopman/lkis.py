@@ -154,13 +154,10 @@ class LKISTrainConfig:
             )
 
 
-def train_lkis(
-    model: LKIS, X: torch.Tensor, mask: torch.Tensor | None, cfg: LKISTrainConfig, callback=None
-) -> list[float]:
+def train_lkis(model: LKIS, X: torch.Tensor, mask: torch.Tensor | None, cfg: LKISTrainConfig) -> list[float]:
     """Train on trajectories X (E, B, T, n_x) (full batch every epoch), then ``freeze`` K on them.
 
-    callback(epoch, loss / E) is called after each epoch if given. Returns the loss per epoch
-    divided by E.
+    Returns the loss per epoch divided by E.
     """
     history = adam_full_batch(
         model,
@@ -168,7 +165,6 @@ def train_lkis(
         cfg.epochs,
         cfg.lr,
         lambda ep: warmup_cosine(ep, cfg.epochs, 0, cfg.lr_final_ratio),
-        callback,
     )
     model.freeze(X, mask)
     if not np.isfinite(history[-1]):

@@ -1,4 +1,4 @@
-"""Batched multilayer perceptrons: E independent networks evaluated in one tensor op.
+"""Batched multilayer perceptrons: E independent networks evaluated in one tensor op, and their numpy export.
 
 Also the seeded-initialisation helpers shared by the Koopman models: every model e of a batch
 draws its parameters from its own ``torch.Generator``, so model e of a batch is bit-identical to
@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
 ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh}
+NUMPY_ACTIVATIONS = {"relu": lambda a: np.maximum(a, 0.0), "tanh": np.tanh}
 _INPLACE = {"relu": torch.relu_, "tanh": torch.tanh_}  # on fresh baddbmm outputs: saves a copy
 
 
@@ -86,6 +89,35 @@ class BatchedMLP(nn.Module):
             if i < last:
                 h = act(h)
         return h.reshape(x.shape[0], *lead, h.shape[-1])
+
+    @torch.no_grad()
+    def numpy(self, index: int = 0) -> NumpyMLP:
+        """Network ``index`` as float64 numpy arrays (the deployment path; same parameters)."""
+        ws = tuple(np.ascontiguousarray(w.detach()[index].numpy()) for w in self.weights)
+        bs = tuple(np.ascontiguousarray(b.detach()[index, 0].numpy()) for b in self.biases)
+        return NumpyMLP(ws, bs, self.activation)
+
+
+@dataclass(frozen=True)
+class NumpyMLP:
+    """One network of a :class:`BatchedMLP` in numpy: weights [(d_in, d_out)], biases [(d_out,)].
+
+    ``mlp(x)`` maps (B, d_in) -> (B, d_out) with the same activation between layers.
+    """
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    activation: str
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        act = NUMPY_ACTIVATIONS[self.activation]
+        h = x
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = h @ w + b
+            if i < last:
+                h = act(h)
+        return h
 
 
 def select_models(module: nn.Module, indices: Sequence[int]) -> nn.Module:

@@ -1,4 +1,4 @@
-"""Training settings (validated) and the JSON run config stored in config.json.
+"""Training settings (validated, documented once) and the JSON run config stored in config.json.
 
 The run config holds everything needed to rebuild the model (method, model dataclass fields,
 u_eq) and to refuse a mismatched load or resume (state space, plant, normalisation, data
@@ -10,64 +10,70 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from arm_imitation import __version__
 from arm_imitation.errors import ConfigError
-from arm_imitation.learn.dataset import STATE_SPACES, DemoData
-from arm_imitation.learn.loop import LoopConfig
+from arm_imitation.learn.policies import METHODS
+from arm_imitation.settings import check_choices, option
+from arm_imitation.task.state import STATE_SPACES
 
 ALPHAS = ("coupling", "linear")
 DECODERS = ("learned", "projection")
 S_MODES = ("normalized", "free")
+INITS = ("ls", "random")
+
+if TYPE_CHECKING:
+    from arm_imitation.learn.dataset import DemoData
 
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """One training run. c = (c1, c2, c3, c4): weights of J_SE', J_SL, α J_RE', torque imitation."""
+    """One training run (every field is also a ``train-policy`` option)."""
 
-    demo_dir: Path
-    method: str = "m2"
-    alpha: str = "coupling"
-    linear_offset: bool = True
-    s_mode: str = "normalized"
-    s_max: float | None = 2.0
-    state: str = "joint"
-    decoder: str = "learned"
-    c: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    n_z: int = 20
-    init: str = "ls"
-    holdout: tuple[int, ...] | None = None
-    max_iters: int = 1500
-    lr: float = 1e-2
-    patience: int = 200
-    min_delta: float = 1e-3
-    warmup: int = 100
-    seed: int = 0
-    threads: int = 1
-    out: Path | None = None
-    progress: bool = True
-    stop_after: int | None = None
+    demo_dir: Path = option(help="folder of one shape's demo_*.mcap files", cli=False)
+    method: str = option("m2", "policy kind: stabilizable Koopman model or behavioural cloning", choices=METHODS)
+    alpha: str = option("coupling", "M2 pre-feedback α: affine coupling layer or linear", choices=ALPHAS)
+    linear_offset: bool = option(True, "linear α: u = u_eq + v (else u = v)")
+    s_mode: str = option("normalized", "coupling α: s(0) = 0 (removes the scale gauge) or free s", choices=S_MODES)
+    s_max: float | None = option(2.0, "coupling α: bound |s| <= S_MAX by a scaled tanh ('none': unbounded)")
+    state: str = option("joint", "learner state: [q − q_goal, q̇] or [y − y_goal, ẏ]", choices=STATE_SPACES)
+    decoder: str = option("learned", "M2 decoder φ_L: an MLP or the exact projection [I 0]", choices=DECODERS)
+    c1: float = option(1.0, "weight of J_SE' (one-step prediction under the executed torque)")
+    c2: float = option(1.0, "weight of J_SL (closed-loop step and imitation in v)")
+    c3: float = option(1.0, "weight of α_rec · J_RE' (reconstruction)")
+    c4: float = option(1.0, "weight of the torque-space imitation |ũ − α(x̃, Kφ(x̃))|²")
+    n_z: int = option(20, "lifted dimension N")
+    init: str = option("ls", "M2 start: least-squares (A, B, K) for the initial φ, or the random draw", choices=INITS)
+    holdout: tuple[int, ...] | None = option(
+        None, "demo index kept out of training (repeatable; default: the highest index)", metavar="K"
+    )
+    max_iters: int = option(1500, "full-batch Adam iterations", flag=("--max-iters", "--epochs"))
+    lr: float = option(1e-2, "Adam step size (after the warm-up)")
+    patience: int = option(200, "early stop after this many non-improving iterations (0: never)")
+    min_delta: float = option(1e-3, "relative improvement of the best loss that resets the patience")
+    warmup: int = option(100, "iterations of linear lr warm-up")
+    seed: int = option(0, "seed of the model's initial parameters")
+    threads: int = option(1, "torch threads (bitwise determinism needs the same value)")
+    out: Path | None = option(None, "run directory (default runs/<shape>_<method>[_<alpha>]_s<seed>)")
+    progress: bool = option(True, "show a progress bar")
+    stop_after: int | None = option(None, "test hook: behave as interrupted after this many iterations", cli=False)
 
     def __post_init__(self) -> None:
-        for name, value, valid in (
-            ("method", self.method, ("m2", "bc")),
-            ("alpha", self.alpha, ALPHAS),
-            ("state", self.state, STATE_SPACES),
-            ("decoder", self.decoder, DECODERS),
-            ("s_mode", self.s_mode, S_MODES),
-            ("init", self.init, ("ls", "random")),
-        ):
-            if value not in valid:
-                raise ConfigError(f"unknown {name} {value!r}; valid: {list(valid)}")
-        if len(self.c) != 4 or min(self.c) < 0:
-            raise ConfigError(f"loss weights c1..c4 must be 4 numbers >= 0, got {self.c}")
+        check_choices(self)
+        c = (self.c1, self.c2, self.c3, self.c4)
+        if min(c) < 0:
+            raise ConfigError(f"loss weights c1..c4 must be >= 0, got {c}")
         if self.s_max is not None and not self.s_max > 0:
             raise ConfigError(f"s_max must be > 0 (or None for an unbounded s), got {self.s_max}")
         if self.n_z < 4 or self.threads < 1:
             raise ConfigError(f"need n_z >= 4 (the state dimension) and threads >= 1, got {self.n_z}, {self.threads}")
         self.loop_config()  # validates lr, max_iters, patience, min_delta
 
-    def loop_config(self) -> LoopConfig:
+    def loop_config(self):
+        """The optimisation loop's settings."""
+        from arm_imitation.koopman.fit import LoopConfig
+
         return LoopConfig(
             lr=self.lr,
             max_iters=self.max_iters,
@@ -84,40 +90,10 @@ class TrainSettings:
 
 
 def model_fields(s: TrainSettings) -> dict:
-    """Fields of the model's config dataclass (BCConfig or M2Config), JSON-serialisable."""
-    if s.method == "bc":
-        return {"n_x": 4, "n_u": 2, "hidden": [20, 20], "activation": "tanh", "n_models": 1, "seed": s.seed}
-    c1, c2, c3, c4 = s.c
-    alpha = {
-        "kind": s.alpha,
-        "hidden": [20, 20],
-        "activation": "tanh",
-        "s_max": s.s_max,
-        "s_mode": s.s_mode,
-        "anchored": True,
-        "use_u_eq": bool(s.linear_offset),
-    }
-    return {
-        "n_models": 1,
-        "n_x": 4,
-        "n_u": 2,
-        "n_z": s.n_z,
-        "hidden": [50, 50],
-        "activation": "relu",
-        "eps": 1e-8,
-        "alpha_rec": 1e3,
-        "decoder": s.decoder,
-        "anchor_decoder": True,
-        "init_range": [0.0, 1.0],
-        "seed": s.seed,
-        "gain": "S",
-        "alpha": alpha,
-        "c1": c1,
-        "c2": c2,
-        "c3": c3,
-        "c4": c4,
-        "reduction": "mean",
-    }
+    """Fields of the model's config dataclass, JSON-serialisable (from the policy registry)."""
+    from arm_imitation.learn import policies
+
+    return policies.kind(s.method).model_fields(s)
 
 
 def make_run_config(s: TrainSettings, data: DemoData) -> dict:

@@ -10,40 +10,12 @@ Units: q (B, 2) rad, qd (B, 2) rad/s, tau (B, 2) N·m (unclipped; the plant's ac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from arm_imitation.errors import CheckpointError, DataShapeError
-from arm_imitation.learn.dataset import state_from_joints
-
-ACT = {"tanh": np.tanh, "relu": lambda a: np.maximum(a, 0.0)}
-
-
-@dataclass(frozen=True)
-class NumpyMLP:
-    """One network of a BatchedMLP: weights [(d_in, d_out)], biases [(d_out,)], activation name."""
-
-    weights: tuple[np.ndarray, ...]
-    biases: tuple[np.ndarray, ...]
-    activation: str
-
-    @staticmethod
-    def from_batched(net, index: int = 0) -> NumpyMLP:
-        ws = tuple(np.ascontiguousarray(w.detach()[index].numpy()) for w in net.weights)
-        bs = tuple(np.ascontiguousarray(b.detach()[index, 0].numpy()) for b in net.biases)
-        return NumpyMLP(ws, bs, net.activation)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        act = ACT[self.activation]
-        h = x
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = h @ w + b
-            if i < last:
-                h = act(h)
-        return h
+from arm_imitation.task.state import state_from_joints
 
 
 class Policy:
@@ -131,15 +103,15 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
     weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
     with the torch model on random states (refuse if they differ by > 1e-9 relative).
     """
+    from arm_imitation.learn import policies
     from arm_imitation.learn.checkpoint import load_policy_files, read_json
-    from arm_imitation.learn.policies import m2 as methods
 
     run_dir = Path(run_dir)
     config, tensors = load_policy_files(run_dir, expected)
-    model = methods.rebuild(config, tensors)
-    fast = methods.fast_policy(config, model)
+    model = policies.rebuild(config, tensors)
+    fast = policies.kind(config["method"]).fast_policy(config, model)
     if verify:
-        methods.verify_fast(config, model, fast)
+        policies.verify_fast(config, model, fast)
     cert = None
     if config["method"] == "m2" and (run_dir / "certificate.json").exists():
         cert = read_json(run_dir / "certificate.json", "certificate")

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from arm_imitation.atomic import atomic_write_json  # noqa: E402
-from arm_imitation.cli.train_policy import train  # noqa: E402
-from arm_imitation.learn.checkpoint import load_policy_files  # noqa: E402
-from arm_imitation.learn.config import TrainSettings  # noqa: E402
-from arm_imitation.learn.dataset import DatasetConfig, load_dataset  # noqa: E402
-from arm_imitation.learn.policies import m2 as methods  # noqa: E402
+from arm_imitation.atomic import atomic_write_json
+from arm_imitation.learn import policies
+from arm_imitation.learn.checkpoint import load_policy_files
+from arm_imitation.learn.config import TrainSettings
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset
+from arm_imitation.learn.training import train
 
 VARIANTS = {  # name: (s_mode, s_max, c4)
     "paper: free s unbounded, c4=0": ("free", None, 0.0),
@@ -38,7 +38,7 @@ VARIANTS = {  # name: (s_mode, s_max, c4)
 @torch.no_grad()
 def gauge(run: Path, demo_dir: Path) -> dict:
     cfg, tens = load_policy_files(run)
-    model = methods.rebuild(cfg, tens)
+    model = policies.rebuild(cfg, tens)
     _, B, K, _ = model.matrices()
     data = load_dataset(demo_dir, DatasetConfig(state=cfg["state_space"], holdout=tuple(cfg["data"]["holdout"])))
     x = torch.from_numpy(data.train.x / np.asarray(cfg["normalization"]["x_scale"]))[None]
@@ -73,7 +73,7 @@ def main() -> int:
             out=out,
             s_mode=s_mode,
             s_max=s_max,
-            c=(1.0, 1.0, 1.0, c4),
+            c4=c4,
             max_iters=args.max_iters,
             patience=0,
             init=args.init,

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[3]
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
+from arm_imitation.errors import ArmImitationError, ConfigError
 
-from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
-from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
+ROOT = Path(__file__).resolve().parents[3]
 
 STEPS = ("fig4ab", "fig3", "fig4c_fig5", "fig6")
 CLOSED_LOOP_METHODS = ("m2_linear", "m2_linear:c1=10", "m2_linear:c1=100", "m2_coupling:c1=100", "bc")

@@ -17,10 +17,10 @@ import sys
 import time
 from pathlib import Path
 
-from arm_imitation.atomic import atomic_write_json  # noqa: E402
-from arm_imitation.cli.train_policy import train  # noqa: E402
-from arm_imitation.learn.config import TrainSettings  # noqa: E402
-from arm_imitation.paper.closed_loop.study import ensure_demos  # noqa: E402
+from arm_imitation.atomic import atomic_write_json
+from arm_imitation.learn.config import TrainSettings
+from arm_imitation.learn.training import train
+from arm_imitation.paper.closed_loop.study import ensure_demos
 
 DEFAULT_SHAPES = ("Angle", "CShape", "Sine", "WShape", "GShape", "Leaf_1", "Snake", "Worm")
 METHODS = {

@@ -20,10 +20,10 @@ import mujoco
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control probes a GL backend on import; stay headless
-from dm_control import mjcf  # noqa: E402
+from dm_control import mjcf
 
-from arm_imitation.errors import ConfigError, SimulationError  # noqa: E402
-from arm_imitation.task.kinematics import TwoLinkKinematics  # noqa: E402
+from arm_imitation.errors import ConfigError, SimulationError
+from arm_imitation.task.kinematics import TwoLinkKinematics
 
 MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "two_link_arm"
 SCENE_FILES = {"vertical": "scene.xml", "table": "scene_table.xml"}

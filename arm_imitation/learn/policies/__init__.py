@@ -1,0 +1,92 @@
+"""The registry of trainable policies: every command, study and tool reads its methods from here.
+
+A policy kind (``m2``, ``bc``) is a module offering, in normalised units (x_n = x / x_scale,
+u_n = u / u_scale):
+
+* ``model_fields(settings) -> dict``: the fields of its model config (stored in config.json);
+* ``build(config) -> nn.Module``: a fresh model of a run config;
+* ``loss_fn(model, batch) -> () -> {term: (E,)}``: the training loss on a batch from :func:`expand`;
+* ``init_from_data(model, batch)``: a data-driven start (may do nothing);
+* ``torch_policy(model, x_n (E, P, n_x)) -> u_n (E, P, m)``: the deployed torque, in torch;
+* ``fast_policy(config, model) -> f``: the same torque in numpy, ``f(x_n (B, n_x)) -> (u_n, z or None)``,
+  with attributes ``K`` and ``P`` (None where the policy has no lifted model).
+
+:data:`PRESETS` names the method variants the studies compare (``m2_coupling``, ``m2_linear``, ``bc``).
+This module imports nothing heavy, so listing methods costs nothing.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+import numpy as np
+
+from arm_imitation.errors import CheckpointError, ConfigError
+
+METHODS = ("m2", "bc")
+PRESETS: dict[str, dict] = {
+    "m2_coupling": {"method": "m2", "alpha": "coupling"},
+    "m2_linear": {"method": "m2", "alpha": "linear"},
+    "bc": {"method": "bc"},
+}
+"""Study method name -> the TrainSettings fields it sets."""
+
+
+def kind(method: str) -> ModuleType:
+    """The module implementing ``method`` (ConfigError listing the valid methods)."""
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; valid: {list(METHODS)}")
+    return importlib.import_module(f"{__name__}.{method}")
+
+
+def preset(name: str) -> dict:
+    """The TrainSettings fields of study method ``name`` (ConfigError listing the valid names)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown method {name!r}; valid: {list(PRESETS)}")
+    return dict(PRESETS[name])
+
+
+def build(config: dict):
+    """Fresh model of ``config["method"]``."""
+    return kind(config["method"]).build(config)
+
+
+def rebuild(config: dict, tensors: dict):
+    """Model of a saved config with its saved tensors (CheckpointError if they do not fit)."""
+    try:
+        model = build(config)
+        model.load_state_dict(tensors, strict=True)
+    except (RuntimeError, TypeError, KeyError, ConfigError) as exc:
+        raise CheckpointError(
+            f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: {exc}"
+        ) from None
+    return model.eval()
+
+
+def expand(batch: dict[str, np.ndarray], n_models: int) -> dict:
+    """Padded numpy trajectories (B, T, ·) -> torch (E, B, T, ·) views for E models."""
+    import torch
+
+    out = {}
+    for key, val in batch.items():
+        t = torch.from_numpy(np.ascontiguousarray(val))
+        out[key] = t.expand(n_models, *t.shape)
+    return out
+
+
+def verify_fast(config: dict, model, fast, n: int = 64, rtol: float = 1e-9) -> float:
+    """Max |numpy − torch| torque over random normalised states; CheckpointError above rtol·(1+max|u|)."""
+    import torch
+
+    g = torch.Generator().manual_seed(12345)
+    x = torch.randn(1, n, model.config.n_x, dtype=torch.float64, generator=g)
+    u_ref = kind(config["method"]).torch_policy(model, x)[0].numpy()
+    u_np, _ = fast(x[0].numpy())
+    err = float(np.max(np.abs(u_np - u_ref)))
+    if not err <= rtol * (1.0 + float(np.max(np.abs(u_ref)))):
+        raise CheckpointError(
+            f"numpy policy disagrees with the torch model by {err:.3g}; the checkpoint's "
+            "structure does not match this version of the code"
+        )
+    return err

@@ -1,19 +1,21 @@
-"""Behavioural cloning baseline: an MLP x -> u (2 hidden layers of 20, tanh), MSE loss, float64.
+"""Behavioural cloning (policy kind ``bc``): an MLP x -> u (2 hidden layers of 20, tanh), MSE loss, float64.
 
-Works in normalised units (x_n = x / x_scale, u_n = u / u_scale; see dataset.Normalizer). E
+Works in normalised units (x_n = x / x_scale, u_n = u / u_scale; see learn.dataset.Normalizer). E
 independent models (seeds) live in one BatchedMLP; the loss is summed over models, so one backward
-trains all of them independently.
+trains all of them independently. The module-level functions are this kind's entry in
+:mod:`arm_imitation.learn.policies`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.koopman.nets import ACTIVATIONS, BatchedMLP, make_generators
+from arm_imitation.koopman.nets import ACTIVATIONS, BatchedMLP, NumpyMLP, make_generators
 
 
 @dataclass
@@ -66,3 +68,48 @@ class BC(nn.Module):
             u_expert = u_expert.expand(self.n_models, *u_expert.shape)
         mse = ((self.net(x) - u_expert) ** 2).sum(-1).mean(-1)
         return {"bc": mse, "total": mse}
+
+
+def model_fields(settings) -> dict:
+    """BCConfig fields of a run (JSON-ready)."""
+    return {"n_x": 4, "n_u": 2, "hidden": [20, 20], "activation": "tanh", "n_models": 1, "seed": settings.seed}
+
+
+def build(config: dict) -> BC:
+    """Fresh BC model of a run config."""
+    return BC(BCConfig(**config["model"]))
+
+
+def loss_fn(model: BC, batch: dict[str, torch.Tensor]):
+    """Closure of the per-model MSE on the expert labels of every valid sample of ``batch``."""
+    x, u, mask = batch["X"], batch["U_label"], batch["mask"]
+    E = model.n_models
+    xs, us = x[mask].reshape(E, -1, x.shape[-1]), u[mask].reshape(E, -1, u.shape[-1])
+    return lambda: model.loss_terms(xs, us)
+
+
+def init_from_data(model: BC, batch: dict[str, torch.Tensor]) -> None:
+    """BC starts from its seeded random weights."""
+
+
+@torch.no_grad()
+def torch_policy(model: BC, x_n: torch.Tensor) -> torch.Tensor:
+    """u_n (E, P, m) from x_n (E, P, n_x)."""
+    return model.torque(x_n)
+
+
+@dataclass(frozen=True)
+class FastBC:
+    """u_n = MLP(x_n) in numpy (model 0); no lifted state, no Lyapunov matrix."""
+
+    net: NumpyMLP
+    K = None
+    P = None
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, None]:
+        return self.net(x), None
+
+
+def fast_policy(config: dict, model: BC) -> FastBC:
+    """Numpy fast path of model 0."""
+    return FastBC(model.net.numpy())

@@ -1,8 +1,9 @@
-"""Training methods behind one interface: build a model from a run config, its loss on a batch, its
-deployed torque policy (torch and a cached-numpy fast path), and the check that both agree.
+"""The stabilizable Koopman policy (policy kind ``m2``): build, loss, least-squares start, numpy policy.
 
-Methods: "m2" (helper C's batched M2, α "coupling" or "linear") and "bc" (arm_imitation.learn.policies.bc).
-Everything works in normalised units (x_n = x / x_scale, u_n = u / u_scale).
+The model is :class:`arm_imitation.koopman.m2.M2` (z⁺ = A z + B v, u = α(x, v), A + BK = A_CL Schur);
+the deployed torque is u = α(x, K φ(x)) (Section 5). Everything works in normalised units
+(x_n = x / x_scale, u_n = u / u_scale). The module-level functions are this kind's entry in
+:mod:`arm_imitation.learn.policies`.
 """
 
 from __future__ import annotations
@@ -12,63 +13,61 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from arm_imitation.errors import CheckpointError, ConfigError
-from arm_imitation.learn.deploy import NumpyMLP
-from arm_imitation.learn.policies.bc import BC, BCConfig
-
-METHODS = ("m2", "bc")
+from arm_imitation.koopman.alpha import NumpyAlpha
+from arm_imitation.koopman.m2 import M2, M2Config
+from arm_imitation.koopman.nets import NumpyMLP
 
 
-def build(config: dict) -> torch.nn.Module:
-    """Fresh model of config["method"] from config["model"] (its dataclass fields) and config["u_eq_n"]."""
-    method = config["method"]
-    if method == "bc":
-        return BC(BCConfig(**config["model"]))
-    if method == "m2":
-        from arm_imitation.koopman.models import make_model
+def model_fields(settings) -> dict:
+    """M2Config fields of a run (JSON-ready), from its TrainSettings."""
+    alpha = {
+        "kind": settings.alpha,
+        "hidden": [20, 20],
+        "activation": "tanh",
+        "s_max": settings.s_max,
+        "s_mode": settings.s_mode,
+        "anchored": True,
+        "use_u_eq": bool(settings.linear_offset),
+    }
+    return {
+        "n_models": 1,
+        "n_x": 4,
+        "n_u": 2,
+        "n_z": settings.n_z,
+        "hidden": [50, 50],
+        "activation": "relu",
+        "eps": 1e-8,
+        "alpha_rec": 1e3,
+        "decoder": settings.decoder,
+        "anchor_decoder": True,
+        "init_range": [0.0, 1.0],
+        "seed": settings.seed,
+        "gain": "S",
+        "alpha": alpha,
+        "c1": settings.c1,
+        "c2": settings.c2,
+        "c3": settings.c3,
+        "c4": settings.c4,
+        "reduction": "mean",
+    }
 
-        model = make_model("m2", dict(config["model"]))
-        model.alpha.set_u_eq(torch.tensor(config["u_eq_n"], dtype=torch.float64))
-        return model
-    raise ConfigError(f"unknown method {method!r}; valid: {list(METHODS)}")
+
+def build(config: dict) -> M2:
+    """Fresh M2 of a run config, with the data's holding torque u_eq_n as α's equilibrium."""
+    model = M2(M2Config(**dict(config["model"])))
+    model.alpha.set_u_eq(torch.tensor(config["u_eq_n"], dtype=torch.float64))
+    return model
 
 
-def rebuild(config: dict, tensors: dict[str, torch.Tensor]) -> torch.nn.Module:
-    """Model of a saved config with its saved tensors (CheckpointError if they do not fit)."""
-    try:
-        model = build(config)
-        model.load_state_dict(tensors, strict=True)
-    except (RuntimeError, TypeError, KeyError, ConfigError) as exc:
-        raise CheckpointError(
-            f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: {exc}"
-        ) from None
-    return model.eval()
-
-
-def expand(batch: dict[str, np.ndarray], n_models: int) -> dict[str, torch.Tensor]:
-    """Padded numpy trajectories (B, T, ·) -> torch (E, B, T, ·) views for E models."""
-    out = {}
-    for key, val in batch.items():
-        t = torch.from_numpy(np.ascontiguousarray(val))
-        out[key] = t.expand(n_models, *t.shape)
-    return out
-
-
-def loss_fn(model: torch.nn.Module, method: str, batch: dict[str, torch.Tensor]):
-    """Closure returning the per-model loss terms {name: (E,)} on ``batch`` (from :func:`expand`)."""
-    if method == "bc":
-        x, u, mask = batch["X"], batch["U_label"], batch["mask"]
-        xs, us = x[mask], u[mask]
-        E = model.n_models
-        xs, us = xs.reshape(E, -1, x.shape[-1]), us.reshape(E, -1, u.shape[-1])
-        return lambda: model.loss_terms(xs, us)
+def loss_fn(model: M2, batch: dict[str, torch.Tensor]):
+    """Closure of M2's per-model loss terms (Eq. 26 plus the torque-space term) on ``batch``."""
     return lambda: model.loss_terms(batch["X"], batch["mask"], U=batch["U"], U_label=batch["U_label"])
 
 
 @torch.no_grad()
-def torch_policy(model: torch.nn.Module, method: str, x_n: torch.Tensor) -> torch.Tensor:
-    """Deployed torque, normalised: x_n (E, P, n_x) -> u_n (E, P, m)."""
-    return model.torque(x_n) if method == "bc" else model.policy(x_n)
+def torch_policy(model: M2, x_n: torch.Tensor) -> torch.Tensor:
+    """u_n = α(x_n, K φ(x_n)): (E, P, n_x) -> (E, P, m)."""
+    return model.policy(x_n)
 
 
 @dataclass(frozen=True)
@@ -79,14 +78,7 @@ class FastM2:
     phi0: np.ndarray | None
     K: np.ndarray
     P: np.ndarray | None
-    kind: str
-    net: NumpyMLP | None
-    out0: np.ndarray | None
-    u_eq: np.ndarray
-    use_u_eq: bool
-    s_mode: str
-    anchored: bool
-    s_max: float | None
+    alpha: NumpyAlpha
 
     def encode(self, x: np.ndarray) -> np.ndarray:
         """φ(x_n) = [x_n ; φ_NN(x_n) − φ_NN(0)]: (B, n) -> (B, N)."""
@@ -94,88 +86,36 @@ class FastM2:
             return x
         return np.concatenate([x, self.phi(x) - self.phi0], axis=-1)
 
-    def alpha(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        m = v.shape[-1]
-        if self.kind == "linear":
-            return v + self.u_eq if self.use_u_eq else v
-        out = self.net(x)
-        s_hat, h = out[:, :m], out[:, m:]
-        if self.s_mode == "normalized":
-            s_hat = s_hat - self.out0[:m]
-        if self.anchored:
-            h = h - self.out0[m:] + self.u_eq
-        s = s_hat if self.s_max is None else self.s_max * np.tanh(s_hat / self.s_max)
-        return v * np.exp(s) + h
-
     def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         z = self.encode(x)
         return self.alpha(x, z @ self.K.T), z
 
 
-@dataclass(frozen=True)
-class FastBC:
-    net: NumpyMLP
-    K = None
-    P = None
-
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, None]:
-        return self.net(x), None
-
-
 @torch.no_grad()
-def fast_policy(config: dict, model: torch.nn.Module):
-    """Numpy fast path of model 0 of ``model`` (FastM2 or FastBC)."""
-    if config["method"] == "bc":
-        return FastBC(NumpyMLP.from_batched(model.net))
+def fast_policy(config: dict, model: M2) -> FastM2:
+    """Numpy fast path of model 0: K and the Lyapunov P cached, networks exported."""
+    from arm_imitation.errors import StabilityError
     from arm_imitation.koopman.converse import lyapunov_P
 
     _, _, K, A_cl = (t[0].numpy().copy() for t in model.matrices())
     try:
         P = lyapunov_P(A_cl)
-    except Exception:  # not certifiable: lyapunov() then reports NaN-free None
+    except (StabilityError, np.linalg.LinAlgError):  # not certifiable: the policy then reports no Lyapunov value
         P = None
-    emb, al = model.embedding, model.alpha
-    phi = NumpyMLP.from_batched(emb.net) if emb.net is not None else None
+    emb = model.embedding
+    phi = emb.net.numpy() if emb.net is not None else None
     phi0 = phi(np.zeros((1, emb.n_x)))[0] if phi is not None else None
-    net = NumpyMLP.from_batched(al.net) if al.net is not None else None
-    out0 = net(np.zeros((1, al.n_x)))[0] if net is not None else None
-    c = al.config
-    return FastM2(
-        phi, phi0, K, P, c.kind, net, out0, al.u_eq[0].numpy().copy(), c.use_u_eq, c.s_mode, c.anchored, c.s_max
-    )
-
-
-def verify_fast(config: dict, model: torch.nn.Module, fast, n: int = 64, rtol: float = 1e-9) -> float:
-    """Max |numpy − torch| torque over random normalised states; CheckpointError above rtol·(1+max|u|)."""
-    g = torch.Generator().manual_seed(12345)
-    x = torch.randn(1, n, model_n_x(model), dtype=torch.float64, generator=g)
-    u_ref = torch_policy(model, config["method"], x)[0].numpy()
-    u_np, _ = fast(x[0].numpy())
-    err = float(np.max(np.abs(u_np - u_ref)))
-    if not err <= rtol * (1.0 + float(np.max(np.abs(u_ref)))):
-        raise CheckpointError(
-            f"numpy policy disagrees with the torch model by {err:.3g}; the checkpoint's "
-            "structure does not match this version of the code"
-        )
-    return err
-
-
-def model_n_x(model: torch.nn.Module) -> int:
-    return model.config.n_x
+    return FastM2(phi, phi0, K, P, model.alpha.numpy())
 
 
 @torch.no_grad()
-def init_from_data(
-    model: torch.nn.Module, method: str, batch: dict[str, torch.Tensor], rho_max: float = 0.99, ridge: float = 1e-6
-) -> None:
-    """Least-squares start for M2's linear part, given its (random) φ and α (no-op for BC).
+def init_from_data(model: M2, batch: dict[str, torch.Tensor], rho_max: float = 0.99, ridge: float = 1e-6) -> None:
+    """Least-squares start for M2's linear part, given its (random) φ and α.
 
     (A, B) from z̃_{t+1} ≈ A z̃_t + B ṽ_t, K from ṽᴸ_t ≈ K z̃_t, then A_CL = A + BK shrunk to
     ρ ≤ rho_max and A := A_CL − BK, written through the converse parameterisation. A learned
     decoder starts as the exact projection (see init_decoder_as_projection).
     """
-    if method != "m2":
-        return
     init_decoder_as_projection(model)
     from arm_imitation.koopman.converse import least_squares_A, least_squares_AB, shrink_to_schur
 

@@ -24,15 +24,15 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import numpy as np
+from tqdm import tqdm
 
-from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
-from arm_imitation.errors import ArmImitationError  # noqa: E402
-from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig  # noqa: E402
-from arm_imitation.eval.scoring import bootstrap_median_ci  # noqa: E402
-from arm_imitation.eval.stats import paired_comparison  # noqa: E402
-from arm_imitation.paper.closed_loop.study import Job, StudyConfig, ensure_demos, jobs, parse_method, run_job  # noqa: E402
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
+from arm_imitation.errors import ArmImitationError
+from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
+from arm_imitation.eval.scoring import bootstrap_median_ci
+from arm_imitation.eval.stats import paired_comparison
+from arm_imitation.paper.closed_loop.study import Job, StudyConfig, ensure_demos, jobs, parse_method, run_job
 
 DEFAULT_METHODS = ("m2_coupling", "m2_linear", "bc")
 QUICK = dict(max_iters=25, n_perturbed=3, n_pushes=2)

@@ -1,9 +1,9 @@
 """Closed-loop study: record → train → roll out over shapes × variants × methods × seeds × folds.
 
-The logic behind ``tools/closed_loop_study.py`` (which adds the CLI, the markdown report and the
-plots). A *fold* is a held-out demo index k (0..6): the policy trains on the other demos of the
-shape and is rolled out from demo k. A *method spec* is ``name[:key=val,...]`` with name one of
-:data:`METHODS` and each key a ``train-policy`` option (``m2_linear:c1=10`` → ``--c1 10``).
+The jobs of the study; :mod:`.report` adds the command line, the markdown report and the plots.
+A *fold* is a held-out demo index k (0..6): the policy trains on the other demos of the shape and
+is rolled out from demo k. A *method spec* is ``name[:key=val,...]`` with name a policy
+preset (``learn.policies.PRESETS``) and each key a TrainSettings field (``m2_linear:c1=10``).
 
 Layout under ``work``: ``demos/<variant>/<Shape>/demo_*.mcap`` (recorded once, marked by
 ``.recorded.json``) and ``runs/<variant>/<Shape>/<spec>/s<seed>_f<fold>/`` (train-policy run +
@@ -12,6 +12,7 @@ Layout under ``work``: ``demos/<variant>/<Shape>/demo_*.mcap`` (recorded once, m
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -20,23 +21,21 @@ from pathlib import Path
 from arm_imitation.atomic import atomic_write_json
 from arm_imitation.errors import ConfigError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
+from arm_imitation.learn.policies import PRESETS, preset
+from arm_imitation.settings import parse_value, settings_to_dict
 
-METHODS = {
-    "m2_coupling": ["--method", "m2", "--alpha", "coupling"],
-    "m2_linear": ["--method", "m2", "--alpha", "linear"],
-    "bc": ["--method", "bc"],
-}
-RESERVED = {"demos", "shape", "method", "alpha", "holdout", "seed", "out", "resume", "overwrite", "no_progress"}
+RESERVED = ("demo_dir", "method", "alpha", "holdout", "seed", "out", "threads", "progress", "stop_after")
+"""TrainSettings fields a method spec cannot set (the study sets them per job)."""
 MARKER = ".recorded.json"
 
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """A parsed spec: ``label`` (the spec text), ``name`` (key of METHODS), ``flags`` extra argv."""
+    """A parsed spec: ``label`` (the spec text), ``name`` (a policy preset), ``options`` ((field, value), ...)."""
 
     label: str
     name: str
-    flags: tuple[str, ...] = ()
+    options: tuple[tuple[str, object], ...] = ()
 
     @property
     def slug(self) -> str:
@@ -45,21 +44,21 @@ class MethodSpec:
 
 
 def parse_method(spec: str) -> MethodSpec:
-    """``name[:key=val,...]`` → MethodSpec; keys are train-policy options (ConfigError lists them)."""
-    from arm_imitation.cli.train_policy import build_parser
+    """``name[:key=val,...]`` → MethodSpec; name a policy preset, keys TrainSettings fields (ConfigError lists them)."""
+    from arm_imitation.learn.config import TrainSettings
 
     name, _, rest = spec.partition(":")
-    if name not in METHODS:
-        raise ConfigError(f"unknown method {name!r} in spec {spec!r}; valid: {list(METHODS)}")
-    opts = {a.dest: a for a in build_parser()._actions if a.option_strings and a.dest not in RESERVED | {"help"}}
-    flags: list[str] = []
+    if name not in PRESETS:
+        raise ConfigError(f"unknown method {name!r} in spec {spec!r}; valid: {list(PRESETS)}")
+    valid = sorted(f.name for f in dataclasses.fields(TrainSettings) if f.name not in RESERVED)
+    options: list[tuple[str, object]] = []
     for item in filter(None, (s.strip() for s in rest.split(","))):
         key, eq, val = item.partition("=")
         dest = key.strip().replace("-", "_")
-        if not eq or dest not in opts:
-            raise ConfigError(f"bad option {item!r} in spec {spec!r}; use key=val with key one of {sorted(opts)}")
-        flags += [f"--{dest.replace('_', '-')}", val.strip()]
-    return MethodSpec(spec, name, tuple(flags))
+        if not eq or dest not in valid:
+            raise ConfigError(f"bad option {item!r} in spec {spec!r}; use key=val with key one of {valid}")
+        options.append((dest, parse_value(TrainSettings, dest, val.strip())))
+    return MethodSpec(spec, name, tuple(options))
 
 
 @dataclass(frozen=True)
@@ -115,8 +114,8 @@ def jobs(cfg: StudyConfig) -> list[Job]:
 def ensure_demos(root: Path, variant: str, shape: str) -> Path:
     """``root/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults),
     recorded unless an earlier complete recording left its marker file there."""
-    from arm_imitation.cli.record_demos import record
     from arm_imitation.data.recorder import RecordConfig
+    from arm_imitation.data.recording import record
     from arm_imitation.sim.arm import ArmConfig
 
     folder = root / variant / shape
@@ -137,35 +136,29 @@ def ensure_demos(root: Path, variant: str, shape: str) -> Path:
     return folder
 
 
-def train_argv(job: Job, folder: Path, cfg: StudyConfig) -> list[str]:
-    """The train-policy argv of ``job`` (spec flags last, so they override the study's iters)."""
-    argv = [
-        "--demos",
-        str(folder),
-        *METHODS[job.method.name],
-        "--holdout",
-        str(job.fold),
-        "--seed",
-        str(job.seed),
-        "--threads",
-        str(cfg.threads),
-        "--out",
-        str(job.run_dir(folder.parents[2])),
-        "--overwrite",
-        "--no-progress",
-    ]
+def train_settings(job: Job, folder: Path, cfg: StudyConfig):
+    """The TrainSettings of ``job`` (spec options last, so they override the study's iteration budget)."""
+    from arm_imitation.learn.config import TrainSettings
+
+    fields = {
+        **preset(job.method.name),
+        "holdout": (job.fold,),
+        "seed": job.seed,
+        "threads": cfg.threads,
+        "out": job.run_dir(folder.parents[2]),
+        "progress": False,
+    }
     if cfg.max_iters is not None:
-        argv += ["--max-iters", str(cfg.max_iters)]
-    return argv + list(job.method.flags)
+        fields["max_iters"] = cfg.max_iters
+    return TrainSettings(demo_dir=folder, **{**fields, **dict(job.method.options)})
 
 
 def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
-    from arm_imitation.cli.train_policy import build_parser, settings_from_args, train
+    from arm_imitation.learn.training import train
 
-    args = build_parser().parse_args(train_argv(job, folder, cfg))
-    code, m = train(settings_from_args(args), overwrite=True)
+    code, m = train(train_settings(job, folder, cfg), overwrite=True)
     if code != 0:
-        raise ConfigError(f"train-policy exited {code} for {job}")
+        raise ConfigError(f"training exited {code} for {job}")
     return {
         "status": m["status"],
         "iterations": m["iterations"],
@@ -214,7 +207,7 @@ def summarize_metrics(metrics: dict) -> dict:
 def job_key(job: Job, cfg: StudyConfig) -> dict:
     """What must match for a cached job record to be reused."""
     return {
-        "train": train_argv(job, Path("D/v/s"), cfg),
+        "train": settings_to_dict(dataclasses.replace(train_settings(job, Path("D/v/s"), cfg), demo_dir=Path("D"))),
         "scenarios": list(cfg.scenarios),
         "scenario": json.loads(json.dumps(cfg.scenario.__dict__)),
     }

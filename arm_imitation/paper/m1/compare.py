@@ -22,11 +22,11 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
-from arm_imitation.errors import ArmImitationError, ConfigError, DataShapeError  # noqa: E402
-from arm_imitation.eval.stats import paired_comparison  # noqa: E402
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
+from arm_imitation.errors import ArmImitationError, ConfigError, DataShapeError
+from arm_imitation.eval.stats import paired_comparison
 
 SPLITS = {"test": "nse", "train": "train_nse"}
 PAPER_OUTLIERS = {"skel": 1, "lkis": 15, "soc": 0}  # NSE > 1 out of 182 fits (paper Fig. 4(a))

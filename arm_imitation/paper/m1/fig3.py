@@ -28,15 +28,15 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
 
-from arm_imitation.atomic import atomic_write_bytes, atomic_write_json  # noqa: E402
-from arm_imitation.errors import ArmImitationError, ConfigError  # noqa: E402
-from arm_imitation.paper.m1 import runner as mb  # noqa: E402
-from arm_imitation.paper.m1 import skel as ml  # noqa: E402
-from arm_imitation.paper.m1.baselines import BASELINES  # noqa: E402
-from arm_imitation.task import lasa  # noqa: E402
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
+from arm_imitation.errors import ArmImitationError, ConfigError
+from arm_imitation.paper.m1 import runner as mb
+from arm_imitation.paper.m1 import skel as ml
+from arm_imitation.paper.m1.baselines import BASELINES
+from arm_imitation.task import lasa
 
 METHODS = ("skel", "lkis")
 DEFAULT_SHAPES = ("Angle", "Sine", "WShape", "GShape")

@@ -248,27 +248,15 @@ def train_skel(folds: Sequence[FoldData], cfg: SkelConfig, desc: str = "skel") -
     """Train one batched M1 on ``folds``; returns (model, mean-per-model loss per epoch)."""
     X, mask = pack(folds, range(0, cfg.window_starts * cfg.window_step, cfg.window_step))
     model = init_model(folds, cfg, X, mask)
-    bar = _progress(cfg.epochs, desc, cfg.progress)
-
-    def tick(_: int, loss: float) -> None:
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss:.4g}", refresh=False)
-
     history = adam_full_batch(
-        model, lambda: model.loss(X, mask), cfg.epochs, cfg.lr, lambda ep: lr_factor(ep, cfg), tick
+        model,
+        lambda: model.loss(X, mask),
+        cfg.epochs,
+        cfg.lr,
+        lambda ep: lr_factor(ep, cfg),
+        progress=desc if cfg.progress else None,
     )
-    if bar is not None:
-        bar.close()
     return model, history
-
-
-def _progress(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="epoch", leave=False)
 
 
 @torch.no_grad()

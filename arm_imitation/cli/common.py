@@ -1,0 +1,42 @@
+"""What every command does around its work: parse, run, turn failures into one line and an exit code.
+
+Exit codes: 0 done; 2 bad input or configuration (any :class:`~arm_imitation.errors.ArmImitationError`
+not listed as a failure); 1 a failure of the work itself (the command's ``failures``) or of the file
+system (OSError).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+from arm_imitation.errors import ArmImitationError
+
+
+def run_command(
+    parser: argparse.ArgumentParser,
+    argv: list[str] | None,
+    body: Callable[[argparse.Namespace], int],
+    failures: tuple[tuple[type[BaseException] | tuple[type[BaseException], ...], str], ...] = (),
+) -> int:
+    """Parse ``argv`` with ``parser`` and return ``body(args)``; ``failures``: (exception type, what
+    failed) pairs reported with exit code 1, checked before the generic bad-input case."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help or a usage error (argparse lists the valid choices)
+        return int(exc.code or 0)
+    prog = parser.prog
+    failing = tuple(x for t, _ in failures for x in (t if isinstance(t, tuple) else (t,)))
+    try:
+        return body(args)
+    except failing as exc:
+        what = next(w for t, w in failures if isinstance(exc, t))
+        print(f"{prog}: {what}: {exc}", file=sys.stderr)
+        return 1
+    except ArmImitationError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{prog}: cannot read/write: {exc}", file=sys.stderr)
+        return 1
