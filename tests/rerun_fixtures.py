@@ -15,8 +15,9 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.arm import ArmConfig
 from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
+from arm_imitation.sim.plant import Plant
 
 GOAL_Q = np.array([0.4, 1.2])
 KP, KD = 10.0, 1.0
@@ -29,7 +30,7 @@ class SimBatch:
 
     info: RolloutBatchInfo
     steps: list[RolloutStep]
-    arm: Arm
+    arm: Plant
     geom_world: list[dict]  # per step: {"geom_xpos": (B, ngeom, 3), "geom_xmat": (B, ngeom, 9)}
 
 
@@ -42,19 +43,19 @@ def simulate_batch(
     nan_lyapunov: tuple[int, ...] = (2,),
 ) -> SimBatch:
     """Step B arms in MuJoCo under PD + gravity compensation; ``nan_lyapunov`` rollouts report NaN."""
-    arm = Arm.from_config(ArmConfig())
+    arm = Plant.build(ArmConfig())
     starts = np.array([[0.0, 0.6], [0.8, 1.8], [-0.3, 0.9]]) if starts is None else starts
     names = names or tuple(f"nominal/demo_{i}" for i in range(len(starts)))
     datas = [arm.new_data(q0) for q0 in starts]
     substeps = int(round(control_period / arm.model.opt.timestep))
     limits = arm.torque_limits
-    kin = arm.config.kinematics()
+    kin = arm.kin
     info = RolloutBatchInfo(
         names=names,
         model_xml=arm.xml,
         control_period=control_period,
         goal_xy=np.asarray(kin.fk(GOAL_Q), dtype=float).reshape(2),
-        demo_ee=np.array([arm.ee_position(datas[0]) * (1 - s) + s * kin.fk(GOAL_Q) for s in np.linspace(0, 1, 30)]),
+        demo_ee=np.array([arm.site_xy(datas[0]) * (1 - s) + s * kin.fk(GOAL_Q) for s in np.linspace(0, 1, 30)]),
         torque_limits=limits,
         policy_label=label,
     )
@@ -76,7 +77,7 @@ def simulate_batch(
                 q=np.array([d.qpos for d in datas]),
                 qd=np.array([d.qvel for d in datas]),
                 tau=tau,
-                ee=np.array([arm.ee_position(d) for d in datas]),
+                ee=np.array([arm.site_xy(d) for d in datas]),
                 xpos=np.array([d.xpos for d in datas]),
                 xquat=np.array([d.xquat for d in datas]),
                 lyapunov=lyap,

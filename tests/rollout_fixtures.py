@@ -7,7 +7,7 @@ import numpy as np
 from train_fixtures import SHAPE, tiny_demos, trained_run
 
 from arm_imitation.sim.arm import ArmConfig, build_xml
-from arm_imitation.sim.plant import plant_from_demo
+from arm_imitation.sim.plant import Plant
 
 
 def demo_dir():
@@ -43,7 +43,7 @@ def table_plant(q_goal=(-0.3, 1.8), **arm):
         "torque_limits": list(cfg.torque_limits),
         "variant": "table",
     }
-    return plant_from_demo(build_xml(cfg), meta)
+    return Plant.from_demo(build_xml(cfg), meta)
 
 
 class RowwisePolicy:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from arm_imitation.errors import ConfigError, SimulationError
-from arm_imitation.sim.arm import VARIANTS, Arm, ArmConfig, build_xml, capsule_inertia, check_warnings
+from arm_imitation.sim.arm import VARIANTS, ArmConfig, build_xml, capsule_inertia, check_warnings
+from arm_imitation.sim.plant import Plant
 
 
 def test_config_is_applied_to_the_compiled_model():
@@ -18,7 +19,7 @@ def test_config_is_applied_to_the_compiled_model():
         joint_ranges=((-2.0, 2.0), (0.1, 2.5)),
         timestep=0.001,
     )
-    arm = Arm.from_config(cfg)
+    arm = Plant.build(cfg)
     m = arm.model
     np.testing.assert_allclose(m.body("upper_arm").mass, 2.0)
     np.testing.assert_allclose(m.body("forearm").mass, 0.5)
@@ -31,7 +32,7 @@ def test_config_is_applied_to_the_compiled_model():
     np.testing.assert_allclose(m.geom("forearm").size[0], 0.015)
     assert sorted(m.body("forearm").inertia)[-1] == pytest.approx(capsule_inertia(0.5, 0.015, 0.2)[1])
     q = np.array([0.4, 1.1])
-    np.testing.assert_allclose(arm.ee_position(arm.new_data(q)), cfg.kinematics().fk(q), atol=1e-12)
+    np.testing.assert_allclose(arm.site_xy(arm.new_data(q)), cfg.kinematics().fk(q), atol=1e-12)
 
 
 def test_xml_is_exact_and_recompiles_identically():
@@ -39,7 +40,7 @@ def test_xml_is_exact_and_recompiles_identically():
     xml = build_xml(cfg)
     assert xml == build_xml(cfg)
     assert 'angle="radian"' in xml
-    a, b = Arm.from_config(cfg), Arm.from_xml(cfg, xml)
+    a, b = Plant.build(cfg), Plant.build(cfg, xml=xml)
     for field in ("body_mass", "body_inertia", "dof_damping", "actuator_ctrlrange", "opt.gravity"):
         x, y = a.model, b.model
         for part in field.split("."):
@@ -57,7 +58,7 @@ def _gravity_torque(cfg: ArmConfig, q: np.ndarray, g: float = 9.81) -> np.ndarra
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_holding_torque_per_gravity_variant(variant):
     cfg = ArmConfig(variant=variant, joint_damping=(0.0, 0.0))
-    arm = Arm.from_config(cfg)
+    arm = Plant.build(cfg)
     rng = np.random.default_rng(3)
     for _ in range(10):
         q = rng.uniform([-3, 0.05], [3, 2.9])
@@ -69,7 +70,7 @@ def test_holding_torque_per_gravity_variant(variant):
 
 
 def test_holding_torque_keeps_the_arm_still():
-    arm = Arm.from_config()
+    arm = Plant.build()
     q = np.array([-0.3, 1.8])
     data = arm.new_data(q)
     data.qacc[:] = 0.0
@@ -81,7 +82,7 @@ def test_holding_torque_keeps_the_arm_still():
 
 
 def test_nan_state_raises_simulation_error():
-    arm = Arm.from_config()
+    arm = Plant.build()
     data = arm.new_data(np.array([0.0, 1.0]))
     data.ctrl[:] = np.nan
     mujoco.mj_step(arm.model, data)
@@ -108,8 +109,8 @@ def test_bad_config(kwargs, match):
 
 
 def test_ee_position_is_current_after_stepping():
-    arm = Arm.from_config()
+    arm = Plant.build()
     data = arm.new_data(np.array([0.0, 1.0]))
     data.ctrl[:] = [2.0, 1.0]
     mujoco.mj_step(arm.model, data, nstep=10)
-    np.testing.assert_allclose(arm.ee_position(data), arm.config.kinematics().fk(data.qpos), atol=1e-12)
+    np.testing.assert_allclose(arm.site_xy(data), arm.kin.fk(data.qpos), atol=1e-12)

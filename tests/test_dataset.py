@@ -15,10 +15,10 @@ from arm_imitation.learn.dataset import (
     file_hashes,
     load_dataset,
     padded,
-    state_from_joints,
-    task_map_from_mjcf,
 )
+from arm_imitation.sim.plant import Plant
 from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.task.state import state_from_joints
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def data(records):
 
 
 def test_task_map_is_the_arms_forward_kinematics(records):
-    C = task_map_from_mjcf(records[0].mjcf_xml)
+    C = Plant.from_demo(records[0].mjcf_xml, records[0].metadata).task_map()
     kin = TwoLinkKinematics()
     q = np.random.default_rng(1).uniform(-3, 3, size=(200, 2))
     y = np.stack([np.ones(200), np.cos(q[:, 0]), np.sin(q[:, 0]), np.cos(q.sum(1)), np.sin(q.sum(1))], 1) @ C
@@ -42,7 +42,7 @@ def test_task_map_is_the_arms_forward_kinematics(records):
 def test_joint_and_task_states(records):
     rec = records[0]
     q_goal = np.asarray(rec.metadata["q_goal"])
-    C = task_map_from_mjcf(rec.mjcf_xml)
+    C = Plant.from_demo(rec.mjcf_xml, rec.metadata).task_map()
     xj = state_from_joints(rec.q, rec.qd, "joint", q_goal, C)
     assert np.array_equal(xj, np.concatenate([rec.q - q_goal, rec.qd], axis=1))
     xt = state_from_joints(rec.q, rec.qd, "task", q_goal, C)

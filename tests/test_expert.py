@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
-from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.arm import ArmConfig
 from arm_imitation.sim.expert import ComputedTorqueExpert, ExpertConfig, run_episode
+from arm_imitation.sim.plant import Plant
 from arm_imitation.task.lasa import SHAPES, load_shape
 from arm_imitation.task.reference import RetimedPath, hold_reference, sample_path
 from arm_imitation.task.workspace import WorkspaceMap
@@ -16,13 +17,13 @@ WMAP = WorkspaceMap()
 
 @pytest.fixture(scope="module")
 def arm():
-    return Arm.from_config(ArmConfig())
+    return Plant.build(ArmConfig())
 
 
 def _reference(arm, shape, k=0, period=0.05):
     demo = load_shape(shape).demos[k]
     path = RetimedPath(demo.t, WMAP.to_workspace(demo.pos), 0.5)
-    return sample_path(path, arm.config.kinematics(), period, 1.0)
+    return sample_path(path, arm.kin, period, 1.0)
 
 
 def test_inverse_dynamics_equals_mass_matrix_plus_bias(arm):
@@ -52,7 +53,7 @@ def test_expert_tracks_every_shape_within_a_millimetre(arm, shape):
 
 
 def test_table_variant_tracks_too():
-    arm = Arm.from_config(ArmConfig(variant="table"))
+    arm = Plant.build(ArmConfig(variant="table"))
     ref = _reference(arm, "Zshape", 3)
     ep = run_episode(ComputedTorqueExpert(arm), ref, ref.q[0])
     assert ep.rms_error < 1e-3 and np.abs(ep.tau[-1]).max() < 1e-6  # no holding torque needed
@@ -70,7 +71,7 @@ def test_recorded_pairs_are_measured_state_and_applied_torque(arm):
     for k in range(len(ep.t)):
         np.testing.assert_array_equal(data.qpos, ep.q[k])
         np.testing.assert_array_equal(data.qvel, ep.qd[k])
-        np.testing.assert_allclose(ep.ee[k], arm.config.kinematics().fk(ep.q[k]), atol=1e-12)
+        np.testing.assert_allclose(ep.ee[k], arm.kin.fk(ep.q[k]), atol=1e-12)
         data.ctrl[:] = ep.tau[k]
         mujoco.mj_step(arm.model, data, nstep=expert.substeps)
 
@@ -84,7 +85,7 @@ def test_episodes_are_deterministic(arm):
 
 
 def test_goal_regulation_converges_from_an_offset(arm):
-    kin = arm.config.kinematics()
+    kin = arm.kin
     goal = np.array(WMAP.goal)
     ref = hold_reference(goal, kin, 0.05, 2.0)
     ep = run_episode(ComputedTorqueExpert(arm), ref, kin.ik(goal + [0.01, -0.01]))
@@ -93,7 +94,7 @@ def test_goal_regulation_converges_from_an_offset(arm):
 
 
 def test_saturation_is_clipped_and_reported_or_raised():
-    weak = Arm.from_config(ArmConfig(torque_limits=(2.0, 0.5)))
+    weak = Plant.build(ArmConfig(torque_limits=(2.0, 0.5)))
     ref = _reference(weak, "Angle")
     ep = run_episode(ComputedTorqueExpert(weak), ref, ref.q[0])
     assert ep.saturated_steps > 0 and ep.peak_ratio.max() > 1

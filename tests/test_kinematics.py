@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_imitation.errors import ConfigError, UnreachableMappingError
-from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.arm import ArmConfig
+from arm_imitation.sim.plant import Plant
 from arm_imitation.task.kinematics import TwoLinkKinematics
 
 KIN = TwoLinkKinematics(0.30, 0.25)
@@ -64,15 +65,15 @@ def test_joint_rates_from_task_derivatives_match_differentiated_ik():
 
 @pytest.mark.parametrize("variant", ["vertical", "table"])
 def test_fk_and_jacobian_match_mujoco(variant):
-    arm = Arm.from_config(ArmConfig(variant=variant))
-    kin = arm.config.kinematics()
+    arm = Plant.build(ArmConfig(variant=variant))
+    kin = arm.kin
     rng = np.random.default_rng(2)
     jacp = np.zeros((3, arm.model.nv))
     for _ in range(20):
         q = rng.uniform([-3, 0.05], [3, 2.9])
         data = arm.new_data(q)
-        np.testing.assert_allclose(data.site_xpos[arm.site_id], [*kin.fk(q), 0.0], atol=1e-12)
-        mujoco.mj_jacSite(arm.model, data, jacp, None, arm.site_id)
+        np.testing.assert_allclose(data.site_xpos[arm.site_id()], [*kin.fk(q), 0.0], atol=1e-12)
+        mujoco.mj_jacSite(arm.model, data, jacp, None, arm.site_id())
         np.testing.assert_allclose(jacp[:2], kin.jacobian(q), atol=1e-12)
 
 

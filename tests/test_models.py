@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from arm_imitation.sim.arm import Arm, ArmConfig, capsule_inertia, capsule_mass
+from arm_imitation.sim.arm import ArmConfig, capsule_inertia, capsule_mass
+from arm_imitation.sim.plant import Plant
 
 MODELS = Path(__file__).resolve().parents[1] / "models" / "two_link_arm"
 GRAVITY = {"two_link_arm.xml": (0, 0, -9.81), "scene.xml": (0, -9.81, 0), "scene_table.xml": (0, 0, -9.81)}
@@ -34,8 +35,8 @@ def test_model_compiles_and_steps_without_warnings(name):
 
 
 def test_capsule_mass_and_inertia_match_mujoco():
-    arm = Arm.from_config(ArmConfig())
-    cfg = arm.config
+    cfg = ArmConfig()
+    arm = Plant.build(cfg)
     for i, body in enumerate(("upper_arm", "forearm")):
         b = arm.model.body(body)
         assert b.mass[0] == pytest.approx(capsule_mass(cfg.link_radii[i], cfg.link_lengths[i], 1800.0), rel=1e-12)
@@ -46,7 +47,7 @@ def test_capsule_mass_and_inertia_match_mujoco():
 
 def test_static_files_match_the_default_config():
     static = mujoco.MjModel.from_xml_path(str(MODELS / "scene.xml"))
-    built = Arm.from_config(ArmConfig()).model
+    built = Plant.build(ArmConfig()).model
     np.testing.assert_allclose(static.body_mass, built.body_mass, rtol=1e-3)
     for field in ("body_pos", "dof_damping", "jnt_range", "actuator_ctrlrange", "site_pos", "opt.gravity"):
         obj_s, obj_b = static, built
@@ -59,7 +60,7 @@ def test_static_files_match_the_default_config():
 def test_readme_states_the_parameters():
     text = (MODELS / "README.md").read_text()
     cfg = ArmConfig()
-    arm = Arm.from_config(cfg)
+    arm = Plant.build(cfg)
     for value in ("0.30", "0.25", "0.025", "0.020", "1800", "0.05", "8", "3", "0.002", "-9.81"):
         assert value in text, value
     for i, body in enumerate(("upper_arm", "forearm")):

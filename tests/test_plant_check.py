@@ -7,7 +7,8 @@ from rollout_fixtures import heldout_record, m2_run, table_plant
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.eval.plant_check import PlantCheckConfig, linearise, one_period, plant_check
-from arm_imitation.sim.plant import JointPD, plant_from_demo
+from arm_imitation.sim.pd import JointPD
+from arm_imitation.sim.plant import Plant
 
 
 def analytic_closed_loop(plant, kp: np.ndarray, kd: np.ndarray) -> np.ndarray:
@@ -77,7 +78,7 @@ def test_real_checkpoint_plant_check():
     from arm_imitation.learn.deploy import load_policy
 
     rec = heldout_record()
-    plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
+    plant = Plant.from_demo(rec.mjcf_xml, rec.metadata)
     policy = load_policy(m2_run())
     out = plant_check(plant, policy)
     assert out["rho_model"] == policy.certificate["spectral_radius"] and out["rho_model"] < 1

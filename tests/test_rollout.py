@@ -10,7 +10,8 @@ from rollout_fixtures import ReplayPolicy, RowwisePolicy, demo_dir, heldout_reco
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
 from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
-from arm_imitation.sim.plant import JointPD, plant_from_demo
+from arm_imitation.sim.pd import JointPD
+from arm_imitation.sim.plant import Plant
 
 
 def _batch(q0, qd0=None, n_steps=20, **kw):
@@ -23,7 +24,7 @@ def _batch(q0, qd0=None, n_steps=20, **kw):
 @pytest.fixture(scope="module")
 def vertical():
     rec = heldout_record()
-    return rec, plant_from_demo(rec.mjcf_xml, rec.metadata)
+    return rec, Plant.from_demo(rec.mjcf_xml, rec.metadata)
 
 
 def test_plant_from_demo_matches_metadata(vertical):
@@ -33,13 +34,13 @@ def test_plant_from_demo_matches_metadata(vertical):
     np.testing.assert_allclose(plant.kin.fk(plant.q_goal), rec.metadata["goal_xy"], atol=1e-12)
     bad = dict(rec.metadata, physics_timestep=0.001)
     with pytest.raises(ConfigError, match="timestep"):
-        plant_from_demo(rec.mjcf_xml, bad)
+        Plant.from_demo(rec.mjcf_xml, bad)
     with pytest.raises(ConfigError, match="torque_limits"):
-        plant_from_demo(rec.mjcf_xml, dict(rec.metadata, torque_limits=[9.0, 3.0]))
+        Plant.from_demo(rec.mjcf_xml, dict(rec.metadata, torque_limits=[9.0, 3.0]))
     with pytest.raises(ConfigError, match="whole multiple"):
-        plant_from_demo(rec.mjcf_xml, dict(rec.metadata, control_period=0.051))
+        Plant.from_demo(rec.mjcf_xml, dict(rec.metadata, control_period=0.051))
     with pytest.raises(ConfigError, match="lacks"):
-        plant_from_demo(rec.mjcf_xml, {k: v for k, v in rec.metadata.items() if k != "q_goal"})
+        Plant.from_demo(rec.mjcf_xml, {k: v for k, v in rec.metadata.items() if k != "q_goal"})
 
 
 def test_replaying_recorded_torques_reproduces_every_demo_bitwise():
@@ -47,7 +48,7 @@ def test_replaying_recorded_torques_reproduces_every_demo_bitwise():
     from arm_imitation.data.writer import read_demo_dir
 
     for rec in read_demo_dir(demo_dir())[:4]:  # demo 0: clean, goal0, noise0, perturb0
-        plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
+        plant = Plant.from_demo(rec.mjcf_xml, rec.metadata)
         res = simulate(
             plant,
             ReplayPolicy(rec.tau),

@@ -18,13 +18,14 @@ from arm_imitation.eval.scenarios import (
     push_schedule,
 )
 from arm_imitation.sim.engine import EngineConfig, Push, RolloutBatch, simulate
-from arm_imitation.sim.plant import JointPD, plant_from_demo, scaled_model
+from arm_imitation.sim.pd import JointPD
+from arm_imitation.sim.plant import Plant, scaled_model
 
 
 @pytest.fixture(scope="module")
 def plant_case():
     rec = heldout_record()
-    plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
+    plant = Plant.from_demo(rec.mjcf_xml, rec.metadata)
     return plant, demo_case(2, rec.q, rec.qd, plant)
 
 

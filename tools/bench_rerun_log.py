@@ -24,8 +24,9 @@ os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
 import mujoco
 import numpy as np
 
-from arm_imitation.sim.arm import Arm, ArmConfig
+from arm_imitation.sim.arm import ArmConfig
 from arm_imitation.sim.observer import RolloutBatchInfo, RolloutStep
+from arm_imitation.sim.plant import Plant
 from arm_imitation.viz.observer import RerunConfig, RerunObserver
 
 GOAL_Q = np.array([0.4, 1.2])
@@ -50,7 +51,7 @@ class _Timed:
         return timed
 
 
-def run(arm: Arm, n_batch: int, n_steps: int, observer: _Timed | None) -> tuple[float, float]:
+def run(arm: Plant, n_batch: int, n_steps: int, observer: _Timed | None) -> tuple[float, float]:
     """(wall s, process CPU s incl. Rerun's threads) of one batch of closed-loop rollouts."""
     rng = np.random.default_rng(0)
     datas = [arm.new_data(GOAL_Q + rng.uniform(-0.5, 0.5, 2)) for _ in range(n_batch)]
@@ -60,7 +61,7 @@ def run(arm: Arm, n_batch: int, n_steps: int, observer: _Timed | None) -> tuple[
         names=tuple(f"perturbed/{i:03d}" for i in range(n_batch)),
         model_xml=arm.xml,
         control_period=period,
-        goal_xy=arm.config.kinematics().fk(GOAL_Q),
+        goal_xy=arm.kin.fk(GOAL_Q),
         demo_ee=np.zeros((0, 2)),
         torque_limits=limits,
         policy_label="pd",
@@ -103,7 +104,7 @@ def main() -> None:
     parser.add_argument("--chunk-steps", type=int, default=RerunConfig.chunk_steps, help="RerunConfig.chunk_steps")
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    arm = Arm.from_config(ArmConfig())
+    arm = Plant.build(ArmConfig())
     plain, logged, hooks, sizes = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):  # interleaved, so load changes hit both alike

@@ -31,7 +31,7 @@ from arm_imitation.atomic import atomic_write_json
 from arm_imitation.data.writer import read_demo
 from arm_imitation.eval.scenarios import ScenarioConfig, demo_case, perturbed_starts
 from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
-from arm_imitation.sim.plant import plant_from_demo
+from arm_imitation.sim.plant import Plant
 
 
 def make_run(tmp: Path, iters: int) -> tuple[Path, Path]:
@@ -98,7 +98,7 @@ def setup(args):
         policy = load_policy(run)
         k = policy.config["data"]["holdout"][0]
         rec = read_demo(Path(demos) / f"demo_{k}.mcap")
-    plant = plant_from_demo(rec.mjcf_xml, rec.metadata)
+    plant = Plant.from_demo(rec.mjcf_xml, rec.metadata)
     case = demo_case(k, rec.q, rec.qd, plant)
     q0, qd0 = perturbed_starts(plant, case, ScenarioConfig(n_perturbed=args.batch, seed=1))
     return plant, policy, q0, qd0

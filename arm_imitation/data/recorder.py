@@ -15,8 +15,9 @@ import numpy as np
 from arm_imitation import __version__
 from arm_imitation.data.augment import AugmentConfig, episode_seed, split_tag, start_offset, torque_noise
 from arm_imitation.data.writer import DemoRecord, write_demo
-from arm_imitation.sim.arm import JOINT_NAMES, Arm, ArmConfig
+from arm_imitation.sim.arm import JOINT_NAMES, ArmConfig
 from arm_imitation.sim.expert import ComputedTorqueExpert, Episode, ExpertConfig, run_episode
+from arm_imitation.sim.plant import Plant
 from arm_imitation.task.lasa import SHAPES, load_shape
 from arm_imitation.task.reference import JointReference, ReferenceConfig, RetimedPath, hold_reference, sample_path
 from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap, check_reachable
@@ -105,8 +106,8 @@ class DemoRecorder:
 
     def __init__(self, cfg: RecordConfig, xml: str | None = None) -> None:
         self.cfg = cfg
-        self.arm = Arm.from_config(cfg.arm) if xml is None else Arm.from_xml(cfg.arm, xml)
-        self.expert = ComputedTorqueExpert(self.arm, cfg.expert)
+        self.plant = Plant.build(cfg.arm, cfg.expert.control_period, cfg.workspace.goal, xml)
+        self.expert = ComputedTorqueExpert(self.plant, cfg.expert)
 
     def simulate(self, plan: DemoPlan) -> dict[str, tuple[Episode, np.ndarray]]:
         """Run every episode of ``plan``: tag -> (episode, noise std (2,) N m)."""
@@ -125,7 +126,7 @@ class DemoRecorder:
 
     def metadata(self, plan: DemoPlan, tag: str, episode: Episode, std: np.ndarray) -> dict:
         """The metadata record of one episode file (all REQUIRED_METADATA_KEYS and more)."""
-        cfg, kin = self.cfg, self.cfg.arm.kinematics()
+        cfg = self.cfg
         return {
             "shape": plan.shape,
             "demo_index": plan.demo_index,
@@ -136,7 +137,7 @@ class DemoRecorder:
             "workspace_scale": cfg.workspace.scale,
             "workspace_map": cfg.workspace.as_dict(),
             "goal_xy": list(cfg.workspace.goal),
-            "q_goal": kin.ik(np.asarray(cfg.workspace.goal)).tolist(),
+            "q_goal": self.plant.q_goal.tolist(),
             "variant": cfg.arm.variant,
             "expert_gains": cfg.expert.as_dict(),
             "joint_names": list(JOINT_NAMES),
@@ -179,7 +180,7 @@ class DemoRecorder:
                 ep.tau_expert,
                 ep.ee,
                 ep.ee_ref,
-                self.arm.xml,
+                self.plant.xml,
             )
             write_demo(path, record)
             duration = len(ep.t) * self.cfg.expert.control_period

@@ -49,13 +49,13 @@ def record(
     rows: list[EpisodeStats] = []
     bar = tqdm(total=len(jobs), unit="demo", desc="record-demos", disable=not progress)
     if workers <= 1 or len(jobs) == 1:
-        _init_worker(cfg, recorder.arm.xml)
+        _init_worker(cfg, recorder.plant.xml)
         for job in jobs:
             rows += _task(job)
             bar.update()
     else:
         ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ctx.Pool(min(workers, len(jobs)), _init_worker, (cfg, recorder.arm.xml)) as pool:
+        with ctx.Pool(min(workers, len(jobs)), _init_worker, (cfg, recorder.plant.xml)) as pool:
             for result in pool.imap_unordered(_task, jobs):
                 rows += result
                 bar.update()

@@ -20,7 +20,7 @@ from arm_imitation.eval.plant_check import plant_check
 from arm_imitation.eval.scenarios import SCENARIOS, DemoCase, ScenarioConfig, build_batch, demo_case
 from arm_imitation.eval.scoring import Criteria, ScoreInput, aggregate, score
 from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
-from arm_imitation.sim.plant import ArmPlant, plant_from_demo
+from arm_imitation.sim.plant import Plant
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class LoadedRun:
 
     run_dir: Path
     policy: object
-    plant: ArmPlant
+    plant: Plant
     cases: list[DemoCase]
     tag: str
     shape: str
@@ -96,7 +96,7 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
             )
         rec = read_demo(folder / name)
         policy.check_compatible(rec.metadata)
-        plant = plant or plant_from_demo(rec.mjcf_xml, rec.metadata)
+        plant = plant or Plant.from_demo(rec.mjcf_xml, rec.metadata)
         if rec.mjcf_xml != plant.xml:
             raise CheckpointError(f"held-out demos of {run_dir} carry different MJCF models")
         cases.append(demo_case(k, rec.q, rec.qd, plant))

@@ -17,7 +17,7 @@ import numpy as np
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
-from arm_imitation.sim.plant import ArmPlant, TorquePolicy
+from arm_imitation.sim.plant import Plant, TorquePolicy
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class PlantCheckConfig:
             raise ConfigError(f"need 0 < h < 1e-2, newton_iters >= 0, newton_tol > 0; got {self}")
 
 
-def one_period(plant: ArmPlant, policy: TorquePolicy, x: np.ndarray, threads: int = 1) -> np.ndarray:
+def one_period(plant: Plant, policy: TorquePolicy, x: np.ndarray, threads: int = 1) -> np.ndarray:
     """F(x) (n, 4): [q, q̇] after one control period of the closed loop from each row of x (n, 4).
 
     Rows whose simulation failed come back NaN.
@@ -47,7 +47,7 @@ def one_period(plant: ArmPlant, policy: TorquePolicy, x: np.ndarray, threads: in
     return np.concatenate([res.q[:, 1], res.qd[:, 1]], axis=1)
 
 
-def linearise(plant: ArmPlant, policy: TorquePolicy, x0: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def linearise(plant: Plant, policy: TorquePolicy, x0: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(J (4, 4), F(x0) (4,)) by central differences around x0 (4,)."""
     x0 = np.asarray(x0, dtype=np.float64)
     E = h * np.eye(4)
@@ -75,7 +75,7 @@ def _fixed_point(plant, policy, x, J, cfg: PlantCheckConfig) -> tuple[np.ndarray
     return (x if np.isfinite(res) and res < 1e3 * cfg.newton_tol else None), res
 
 
-def plant_check(plant: ArmPlant, policy: TorquePolicy, config: PlantCheckConfig = PlantCheckConfig()) -> dict:
+def plant_check(plant: Plant, policy: TorquePolicy, config: PlantCheckConfig = PlantCheckConfig()) -> dict:
     """JSON-ready result: rho_plant, eigenvalues, J, rho_model (ρ(A_CL) from the certificate, or None),
     passed (ρ_plant < 1), goal drift over one period, and the actual equilibrium's offset (mm)."""
     x_goal = np.concatenate([plant.q_goal, np.zeros(2)])

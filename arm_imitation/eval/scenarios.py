@@ -27,8 +27,9 @@ import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, UnreachableMappingError
+from arm_imitation.sim.arm import LINK_BODIES
 from arm_imitation.sim.engine import Push, RolloutBatch
-from arm_imitation.sim.plant import LINK_BODIES, ArmPlant, scaled_model
+from arm_imitation.sim.plant import Plant, scaled_model
 from arm_imitation.task.kinematics import TwoLinkKinematics
 
 SCENARIOS = ("nominal", "perturbed", "pushes", "mismatch")
@@ -88,7 +89,7 @@ class DemoCase:
         return int(self.q.shape[0])
 
 
-def demo_case(index: int, q: np.ndarray, qd: np.ndarray, plant: ArmPlant) -> DemoCase:
+def demo_case(index: int, q: np.ndarray, qd: np.ndarray, plant: Plant) -> DemoCase:
     """DemoCase with the end-effector path from the plant's kinematics of the recorded joints."""
     q, qd = np.asarray(q, float), np.asarray(qd, float)
     ee, ee_vel = plant.ee(q, qd)
@@ -99,7 +100,7 @@ def _rng(cfg: ScenarioConfig, case: DemoCase, scenario: str) -> np.random.Genera
     return np.random.default_rng([cfg.seed, case.index, SCENARIOS.index(scenario)])
 
 
-def perturbed_starts(plant: ArmPlant, case: DemoCase, cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+def perturbed_starts(plant: Plant, case: DemoCase, cfg: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
     """q0, qd0 (n_perturbed, 2): end-effector offsets area-uniform in the disc, IK on the demo's branch."""
     rng = _rng(cfg, case, "perturbed")
     n = cfg.n_perturbed
@@ -132,12 +133,12 @@ def push_schedule(case: DemoCase, cfg: ScenarioConfig) -> list[Push]:
     return pushes
 
 
-def mismatch_models(plant: ArmPlant, cfg: ScenarioConfig) -> list[tuple[str, mujoco.MjModel]]:
+def mismatch_models(plant: Plant, cfg: ScenarioConfig) -> list[tuple[str, mujoco.MjModel]]:
     """(name, model) per (mass, damping) scale pair, e.g. ("m1.2_d0.8", model)."""
     return [(f"m{m:g}_d{d:g}", scaled_model(plant.model, m, d)) for m, d in cfg.mismatch]
 
 
-def build_batch(plant: ArmPlant, case: DemoCase, scenarios, cfg: ScenarioConfig, label: str) -> RolloutBatch:
+def build_batch(plant: Plant, case: DemoCase, scenarios, cfg: ScenarioConfig, label: str) -> RolloutBatch:
     """One lock-step batch with every rollout of ``scenarios`` (subset of SCENARIOS) for ``case``."""
     unknown = [s for s in scenarios if s not in SCENARIOS]
     if unknown or not scenarios:

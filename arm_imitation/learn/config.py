@@ -121,7 +121,7 @@ def make_run_config(s: TrainSettings, data: DemoData) -> dict:
         "normalization": data.norm.to_dict(),
         "u_eq": data.u_eq.tolist(),
         "u_eq_n": (data.u_eq / data.norm.u_scale).tolist(),
-        "plant": data.plant.to_dict(),
+        "plant": data.plant_facts,
         "data": {
             "demo_dir": str(Path(s.demo_dir).resolve()),
             "fingerprint": data.fingerprint,

@@ -21,11 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation.errors import ConfigError, McapReadError
-from arm_imitation.task.state import (
-    STATE_SPACES,
-    state_from_joints,  # noqa: F401 (re-exported)
-    task_map_from_mjcf,
-)
+from arm_imitation.sim.plant import Plant
+from arm_imitation.task.state import STATE_SPACES, state_from_joints
 
 
 @dataclass(frozen=True)
@@ -50,28 +47,6 @@ class DatasetConfig:
             raise ConfigError(f"holdout demo indices must be >= 0, got {list(self.holdout)}")
         if self.settle_q_tol <= 0 or self.settle_qd_tol <= 0 or self.min_settled < 1:
             raise ConfigError("settle tolerances must be > 0 and min_settled >= 1")
-
-
-@dataclass(frozen=True)
-class Plant:
-    """What the demos say about the plant (checked identical across files).
-
-    q_goal (2,) rad; goal_xy (2,) m; task_map (5, 2) m (see fit_task_map); torque_limits (2,) N·m; control_period s.
-    """
-
-    shape: str
-    variant: str
-    joint_names: tuple[str, ...]
-    q_goal: tuple[float, ...]
-    goal_xy: tuple[float, ...]
-    task_map: tuple[tuple[float, ...], ...]
-    torque_limits: tuple[float, ...]
-    control_period: float
-
-    def to_dict(self) -> dict:
-        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
-        out["task_map"] = [list(r) for r in self.task_map]
-        return out
 
 
 @dataclass(frozen=True)
@@ -119,6 +94,8 @@ class DemoData:
     norm: Normalizer
     u_eq: np.ndarray
     plant: Plant
+    shape: str
+    plant_facts: dict
     state: str
     train_demos: tuple[int, ...]
     holdout: tuple[int, ...]
@@ -126,36 +103,46 @@ class DemoData:
     fingerprint: str = ""
 
 
-def plant_from_metadata(meta: dict, task_map: np.ndarray) -> Plant:
-    """Plant facts from one file's metadata dict (McapReadError naming a missing key)."""
+FACT_KEYS = ("variant", "joint_names", "q_goal", "goal_xy", "torque_limits", "control_period")
+"""Metadata every file of one run must share (with the shape)."""
+
+
+def plant_facts(meta: dict) -> dict:
+    """The shape and FACT_KEYS of one file's metadata (McapReadError naming a missing key)."""
     try:
-        return Plant(
-            shape=str(meta["shape"]),
-            variant=str(meta["variant"]),
-            joint_names=tuple(str(j) for j in meta["joint_names"]),
-            q_goal=tuple(float(v) for v in meta["q_goal"]),
-            goal_xy=tuple(float(v) for v in meta["goal_xy"]),
-            task_map=tuple(tuple(float(v) for v in row) for row in task_map),
-            torque_limits=tuple(float(v) for v in meta["torque_limits"]),
-            control_period=float(meta["control_period"]),
-        )
+        return {"shape": str(meta["shape"]), **{k: meta[k] for k in FACT_KEYS}}
     except KeyError as exc:
         raise McapReadError(f"demo metadata lacks key {exc.args[0]!r}; has: {sorted(meta)}") from None
 
 
-def _check_same_plant(plants: list[Plant], names: list[str]) -> Plant:
-    ref = plants[0]
-    for p, name in zip(plants[1:], names[1:]):
-        for key, a in ref.__dict__.items():
-            b = p.__dict__[key]
-            same = np.allclose(a, b, rtol=0, atol=1e-12) if isinstance(a, tuple) and key != "joint_names" else a == b
+def _check_same_plant(facts: list[dict], names: list[str]) -> dict:
+    ref = facts[0]
+    for f, name in zip(facts[1:], names[1:]):
+        for key, a in ref.items():
+            b = f[key]
+            numeric = key not in ("shape", "variant", "joint_names")
+            same = np.allclose(a, b, rtol=0, atol=1e-12) if numeric else a == b
             if not same:
                 raise McapReadError(f"{name}: {key}={b!r} differs from {names[0]}'s {a!r}; one shape and arm per run")
     return ref
 
 
-def _episode(rec, plant: Plant, space: str) -> dict:
-    x = state_from_joints(rec.q, rec.qd, space, plant.q_goal, plant.task_map)
+def plant_record(plant: Plant, facts: dict) -> dict:
+    """config.json's "plant": the shared metadata facts plus the task map (5, 2) of the plant."""
+    return {
+        "shape": facts["shape"],
+        "variant": str(facts["variant"]),
+        "joint_names": [str(j) for j in facts["joint_names"]],
+        "q_goal": [float(v) for v in facts["q_goal"]],
+        "goal_xy": [float(v) for v in facts["goal_xy"]],
+        "task_map": plant.task_map().tolist(),
+        "torque_limits": [float(v) for v in facts["torque_limits"]],
+        "control_period": float(facts["control_period"]),
+    }
+
+
+def _episode(rec, plant: dict, space: str) -> dict:
+    x = state_from_joints(rec.q, rec.qd, space, plant["q_goal"], plant["task_map"])
     meta = rec.metadata
     clean = str(meta.get("episode", "clean")) == "clean"
     if x.shape[0] < 2:
@@ -216,11 +203,11 @@ def padded(episodes: list[dict], norm: Normalizer, layout: str = "concat") -> di
     return out
 
 
-def estimate_u_eq(records, plant: Plant, cfg: DatasetConfig) -> np.ndarray:
+def estimate_u_eq(records, q_goal: np.ndarray, cfg: DatasetConfig) -> np.ndarray:
     """Holding torque (m,) N·m: mean expert label over training samples settled at the goal."""
     picked = []
     for rec in records:
-        dq = np.abs(np.asarray(rec.q) - np.asarray(plant.q_goal))
+        dq = np.abs(np.asarray(rec.q) - np.asarray(q_goal))
         ok = (dq.max(axis=1) < cfg.settle_q_tol) & (np.abs(np.asarray(rec.qd)).max(axis=1) < cfg.settle_qd_tol)
         picked.append(np.asarray(rec.tau_expert, dtype=np.float64)[ok])
     settled = np.concatenate(picked) if picked else np.zeros((0, 2))
@@ -271,15 +258,15 @@ def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, 
     xmls = {r.mjcf_xml for r in records}
     if len(xmls) != 1:
         raise McapReadError(f"the demos carry {len(xmls)} different MJCF models; one arm per run")
-    task_map = task_map_from_mjcf(xmls.pop())
-    plants = [plant_from_metadata(r.metadata, task_map) for r in records]
     names = [f"demo {r.metadata.get('demo_index')} {r.metadata.get('episode', 'clean')}" for r in records]
-    plant = _check_same_plant(plants, names)
+    facts = _check_same_plant([plant_facts(r.metadata) for r in records], names)
+    plant = Plant.from_demo(xmls.pop(), records[0].metadata)
+    record = plant_record(plant, facts)
     holdout = resolve_holdout([int(r.metadata["demo_index"]) for r in records], cfg.holdout)
     train_recs = [r for r in records if int(r.metadata["demo_index"]) not in holdout]
     held_recs = [r for r in records if int(r.metadata["demo_index"]) in holdout]
-    train_eps = [_episode(r, plant, cfg.state) for r in train_recs]
-    held_eps = [_episode(r, plant, cfg.state) for r in held_recs]
+    train_eps = [_episode(r, record, cfg.state) for r in train_recs]
+    held_eps = [_episode(r, record, cfg.state) for r in held_recs]
     train = transitions(train_eps)
     train_demos = tuple(sorted({int(r.metadata["demo_index"]) for r in train_recs}))
     return DemoData(
@@ -288,8 +275,10 @@ def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, 
         train_episodes=train_eps,
         heldout_episodes=held_eps,
         norm=_scales(train),
-        u_eq=estimate_u_eq(train_recs, plant, cfg),
+        u_eq=estimate_u_eq(train_recs, plant.q_goal, cfg),
         plant=plant,
+        shape=facts["shape"],
+        plant_facts=record,
         state=cfg.state,
         train_demos=train_demos,
         holdout=holdout,

@@ -90,7 +90,7 @@ def train(
     t0 = time.perf_counter()
     torch.set_num_threads(settings.threads)
     data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=settings.holdout))
-    out = settings.out or Path("runs") / settings.default_name(data.plant.shape)
+    out = settings.out or Path("runs") / settings.default_name(data.shape)
     _prepare_out(out, resume, overwrite)
     config = make_run_config(settings, data)
     kind = policies.kind(settings.method)

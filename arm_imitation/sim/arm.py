@@ -1,4 +1,4 @@
-"""The MuJoCo two-link arm: a validated :class:`ArmConfig` turned into MJCF XML and an ``MjModel``.
+"""The MuJoCo two-link arm's description: a validated :class:`ArmConfig` turned into MJCF XML.
 
 The MJCF files in ``models/two_link_arm/`` are the source of truth (menagerie style). ``build_xml``
 loads the scene of the chosen gravity variant with ``dm_control.mjcf`` (which resolves the
@@ -13,7 +13,7 @@ Variants: ``"vertical"`` (scene.xml, gravity (0, -9.81, 0) in the arm plane, the
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -155,49 +155,3 @@ def check_warnings(data: mujoco.MjData, context: str) -> None:
     if counts.any():
         hit = {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(counts) if n}
         raise SimulationError(f"MuJoCo warnings during {context}: {hit} (time {data.time:.3f} s)")
-
-
-@dataclass
-class Arm:
-    """A compiled arm: its config, exact XML, ``MjModel`` and indices used by the controllers."""
-
-    config: ArmConfig
-    xml: str = field(repr=False)
-    model: mujoco.MjModel = field(repr=False)
-
-    @classmethod
-    def from_config(cls, config: ArmConfig = ArmConfig()) -> Arm:
-        """Build the XML from ``config`` and compile it."""
-        return cls.from_xml(config, build_xml(config))
-
-    @classmethod
-    def from_xml(cls, config: ArmConfig, xml: str) -> Arm:
-        """Compile an XML string made by :func:`build_xml` (e.g. in a worker process)."""
-        return cls(config=config, xml=xml, model=mujoco.MjModel.from_xml_string(xml))
-
-    @property
-    def site_id(self) -> int:
-        """Index of the end-effector site."""
-        return mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, EE_SITE)
-
-    @property
-    def torque_limits(self) -> np.ndarray:
-        """(2,) N m, symmetric actuator limits read from the compiled model."""
-        return np.abs(self.model.actuator_ctrlrange[:, 1]).copy()
-
-    def new_data(self, q: np.ndarray, qd: np.ndarray | None = None) -> mujoco.MjData:
-        """Fresh ``MjData`` at joint angles ``q`` (2,) rad and rates ``qd`` (2,) rad/s, forward-computed."""
-        data = mujoco.MjData(self.model)
-        data.qpos[:] = q
-        data.qvel[:] = 0.0 if qd is None else qd
-        mujoco.mj_forward(self.model, data)
-        return data
-
-    def ee_position(self, data: mujoco.MjData) -> np.ndarray:
-        """End-effector (x, y) (2,) in metres in the arm plane (the world x-y plane) at ``data.qpos``.
-
-        Runs ``mj_kinematics`` first: after ``mj_step`` the stored ``site_xpos`` still belongs to the
-        start of the last physics step, not to the current ``qpos``.
-        """
-        mujoco.mj_kinematics(self.model, data)
-        return data.site_xpos[self.site_id, :2].copy()

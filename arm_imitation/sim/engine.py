@@ -31,7 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.sim.observer import RolloutBatchInfo, RolloutObserver, RolloutStep
-from arm_imitation.sim.plant import ArmPlant, TorquePolicy
+from arm_imitation.sim.plant import Plant, TorquePolicy
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ class _Pushes:
             xfrc[self.rows[on], self.body[on], :3] = self.force[on]
 
 
-def _open_batch(plant: ArmPlant, batch: RolloutBatch, threads: int, bind: tuple[str, ...]) -> mjbatch.Batch:
+def _open_batch(plant: Plant, batch: RolloutBatch, threads: int, bind: tuple[str, ...]) -> mjbatch.Batch:
     """A batch at the start states, forward-computed; ``bind`` output fields (e.g. xpos) made live first."""
     B = len(batch.names)
     sim = mjbatch.Batch(plant.model, B, nthread=threads)
@@ -229,7 +229,7 @@ def _advance(sim, run: _Run, k: int, nstep: int, stage: int) -> None:
     run.fail(live[~np.all(np.isfinite(state), axis=1)], k + 1, f"non-finite state after control period {k}")
 
 
-def _notify(observers, run: _Run, sim, plant: ArmPlant, k: int) -> None:
+def _notify(observers, run: _Run, sim, plant: Plant, k: int) -> None:
     q, qd = run.q[:, k], run.qd[:, k]
     ee, _ = plant.ee(q, qd)
     tau = run.tau[:, k - 1] if k > 0 else np.zeros_like(q)
@@ -252,7 +252,7 @@ def _notify(observers, run: _Run, sim, plant: ArmPlant, k: int) -> None:
         obs.on_step(step)
 
 
-def _start(observers, plant: ArmPlant, batch: RolloutBatch) -> None:
+def _start(observers, plant: Plant, batch: RolloutBatch) -> None:
     info = RolloutBatchInfo(
         batch.names,
         plant.xml,
@@ -268,7 +268,7 @@ def _start(observers, plant: ArmPlant, batch: RolloutBatch) -> None:
 
 
 def simulate(
-    plant: ArmPlant,
+    plant: Plant,
     policy: TorquePolicy,
     batch: RolloutBatch,
     config: EngineConfig = EngineConfig(),

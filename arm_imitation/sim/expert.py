@@ -29,7 +29,8 @@ import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, TorqueSaturationError
-from arm_imitation.sim.arm import Arm, check_warnings
+from arm_imitation.sim.arm import check_warnings
+from arm_imitation.sim.plant import Plant
 from arm_imitation.task.reference import JointReference
 
 SATURATION_POLICIES = ("clip", "raise")
@@ -111,14 +112,14 @@ class Episode:
 
 
 class ComputedTorqueExpert:
-    """Computed-torque controller for an :class:`Arm` (owns a scratch ``MjData`` for mj_inverse)."""
+    """Computed-torque controller for a :class:`Plant` (owns a scratch ``MjData`` for mj_inverse)."""
 
-    def __init__(self, arm: Arm, config: ExpertConfig = ExpertConfig()) -> None:
-        self.arm = arm
+    def __init__(self, plant: Plant, config: ExpertConfig = ExpertConfig()) -> None:
+        self.plant = plant
         self.config = config
-        self.substeps = config.substeps(arm.model.opt.timestep)
-        self.limits = arm.torque_limits
-        self._scratch = mujoco.MjData(arm.model)
+        self.substeps = config.substeps(plant.model.opt.timestep)
+        self.limits = plant.torque_limits
+        self._scratch = mujoco.MjData(plant.model)
 
     def torque(self, q: np.ndarray, qd: np.ndarray, qacc: np.ndarray) -> np.ndarray:
         """Joint torque (2,) N m that produces acceleration ``qacc`` (2,) rad/s^2 at state (q, qd)."""
@@ -126,7 +127,7 @@ class ComputedTorqueExpert:
         d.qpos[:] = q
         d.qvel[:] = qd
         d.qacc[:] = qacc
-        mujoco.mj_inverse(self.arm.model, d)
+        mujoco.mj_inverse(self.plant.model, d)
         return d.qfrc_inverse.copy()
 
     def command(self, ref: JointReference, k: int, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -160,10 +161,10 @@ def run_episode(
     ``noise`` (N, 2) N m, optional, is added to the expert's label before clipping to the limits.
     Raises SimulationError on any MuJoCo warning and TorqueSaturationError if asked to.
     """
-    arm, n = expert.arm, len(ref) - 1
+    plant, n = expert.plant, len(ref) - 1
     if noise is not None and np.shape(noise) != (n, 2):
         raise ConfigError(f"noise must have shape ({n}, 2), got {np.shape(noise)}")
-    d = arm.new_data(q0, qd0)
+    d = plant.new_data(q0, qd0)
     out = {k: np.empty((n, 2)) for k in ("q", "qd", "tau", "tau_expert", "ee")}
     peak, saturated, clipped = np.zeros(2), 0, 0
     for k in range(n):
@@ -176,9 +177,9 @@ def run_episode(
             applied = np.clip(label + noise[k], -expert.limits, expert.limits)
             clipped += int(np.any(applied != label + noise[k]))
         out["q"][k], out["qd"][k], out["tau"][k], out["tau_expert"][k] = q, qd, applied, label
-        out["ee"][k] = arm.ee_position(d)
+        out["ee"][k] = plant.site_xy(d)
         d.ctrl[:] = applied
-        mujoco.mj_step(arm.model, d, nstep=expert.substeps)
+        mujoco.mj_step(plant.model, d, nstep=expert.substeps)
         check_warnings(d, f"control step {k}")
     return Episode(
         t=ref.t[:n].copy(),

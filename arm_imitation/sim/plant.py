@@ -1,8 +1,11 @@
-"""The plant a rollout runs on, rebuilt from a demonstration, and a reference PD policy.
+"""The plant: one compiled two-link arm with its control facts, used by recording, training and rollout.
 
-``plant_from_demo(mjcf_xml, metadata)`` compiles the exact MJCF attached to a demo file and checks
-it against the file's metadata (timestep, control period, torque limits, kinematics), so a rollout
-uses exactly the plant the demos came from. ``scaled_model`` makes the model-mismatch variants.
+In the style of dm_control's ``Physics``, :class:`Plant` gives named access to the model (sites,
+link bodies), the end-effector forward kinematics, the task map of the learner's task-space state,
+and the facts every stage must agree on (control period, goal, torque limits, variant). It is built
+either from an :class:`~arm_imitation.sim.arm.ArmConfig` (``Plant.build``, when recording) or from
+the exact MJCF and metadata attached to a demo file (``Plant.from_demo``, when training or rolling
+out), which is checked against the compiled model. ``scaled_model`` makes the mismatch variants.
 """
 
 from __future__ import annotations
@@ -15,10 +18,11 @@ import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.sim.arm import EE_SITE, LINK_BODIES, ArmConfig, build_xml
 from arm_imitation.task.kinematics import TwoLinkKinematics
+from arm_imitation.task.state import fit_task_map
 
-EE_SITE, ELBOW_BODY = "end_effector", "forearm"
-LINK_BODIES = ("upper_arm", "forearm")
+ELBOW_BODY = LINK_BODIES[1]
 
 
 class TorquePolicy(Protocol):
@@ -28,11 +32,12 @@ class TorquePolicy(Protocol):
 
 
 @dataclass(frozen=True)
-class ArmPlant:
-    """The compiled arm a rollout runs on, as the demonstrations recorded it.
+class Plant:
+    """The compiled arm and its control facts.
 
     model: nominal ``MjModel`` compiled from ``xml``; control_period (s); substeps: physics steps per
-    control period; q_goal (2,) rad; goal_xy (2,) m; torque_limits (2,) N·m; kin: link lengths.
+    control period; q_goal (2,) rad; goal_xy (2,) m; torque_limits (2,) N·m; kin: link lengths;
+    variant: "vertical" | "table" (or "" when unknown).
     """
 
     xml: str
@@ -45,9 +50,118 @@ class ArmPlant:
     kin: TwoLinkKinematics
     variant: str = ""
 
+    @classmethod
+    def build(
+        cls, config: ArmConfig | None = None, control_period: float = 0.05, goal_xy=(0.30, 0.15), xml: str | None = None
+    ) -> Plant:
+        """The arm of ``config`` (MJCF built from it unless ``xml``, made by :func:`build_xml`, is given)
+        controlled every ``control_period`` s towards the end-effector goal ``goal_xy`` (2,) m."""
+        config = ArmConfig() if config is None else config
+        xml = build_xml(config) if xml is None else xml
+        model = mujoco.MjModel.from_xml_string(xml)
+        kin = config.kinematics()
+        goal = np.asarray(goal_xy, dtype=np.float64)
+        return cls(
+            xml,
+            model,
+            float(control_period),
+            _substeps(control_period, model.opt.timestep),
+            kin.ik(goal),
+            goal,
+            np.abs(model.actuator_ctrlrange[:, 1]).copy(),
+            kin,
+            config.variant,
+        )
+
+    @classmethod
+    def from_demo(cls, mjcf_xml: str, metadata: dict) -> Plant:
+        """The plant of a demo's attached MJCF and metadata (control_period, physics_timestep, q_goal,
+        goal_xy, torque_limits, variant); ConfigError if they disagree with the compiled model."""
+        try:
+            model = mujoco.MjModel.from_xml_string(mjcf_xml)
+            period, dt = float(metadata["control_period"]), float(metadata["physics_timestep"])
+            q_goal, goal = np.asarray(metadata["q_goal"], float), np.asarray(metadata["goal_xy"], float)
+            limits = np.asarray(metadata["torque_limits"], float)
+        except KeyError as exc:
+            raise ConfigError(f"demo metadata lacks {exc.args[0]!r}; has {sorted(metadata)}") from None
+        except ValueError as exc:
+            raise ConfigError(f"demo MJCF does not compile: {exc}") from None
+        if model.nq != 2 or model.nu != 2 or abs(model.opt.timestep - dt) > 1e-12:
+            raise ConfigError(
+                f"demo MJCF must have 2 joints, 2 motors and timestep {dt} s "
+                f"(has nq={model.nq}, nu={model.nu}, timestep={model.opt.timestep})"
+            )
+        if not np.allclose(np.abs(model.actuator_ctrlrange[:, 1]), limits, rtol=0, atol=1e-12):
+            raise ConfigError(
+                f"metadata torque_limits {limits.tolist()} differ from the MJCF ctrlrange "
+                f"{model.actuator_ctrlrange.tolist()}"
+            )
+        kin = TwoLinkKinematics(
+            float(np.linalg.norm(model.body(ELBOW_BODY).pos)), float(np.linalg.norm(model.site(EE_SITE).pos))
+        )
+        _check_kinematics(model, kin)
+        variant = str(metadata.get("variant", ""))
+        return cls(mjcf_xml, model, period, _substeps(period, dt), q_goal, goal, limits, kin, variant)
+
+    def site_id(self, name: str = EE_SITE) -> int:
+        """Index of site ``name`` (ConfigError listing the sites)."""
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+        if i < 0:
+            raise ConfigError(f"no site {name!r}; sites: {[self.model.site(j).name for j in range(self.model.nsite)]}")
+        return i
+
+    def new_data(self, q: np.ndarray, qd: np.ndarray | None = None) -> mujoco.MjData:
+        """Fresh ``MjData`` at joint angles ``q`` (2,) rad and rates ``qd`` (2,) rad/s, forward-computed."""
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = q
+        data.qvel[:] = 0.0 if qd is None else qd
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def site_xy(self, data: mujoco.MjData, name: str = EE_SITE) -> np.ndarray:
+        """(x, y) (2,) m of site ``name`` in the arm plane (the world x-y plane) at ``data.qpos``.
+
+        Runs ``mj_kinematics`` first: after ``mj_step`` the stored ``site_xpos`` still belongs to the
+        start of the last physics step, not to the current ``qpos``.
+        """
+        mujoco.mj_kinematics(self.model, data)
+        return data.site_xpos[self.site_id(name), :2].copy()
+
+    def link_frames(self, data: mujoco.MjData) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """{link body: (position (3,) m, quaternion (4,) w x y z)} at ``data.qpos`` (world frame)."""
+        mujoco.mj_kinematics(self.model, data)
+        return {
+            b: (data.xpos[self.model.body(b).id].copy(), data.xquat[self.model.body(b).id].copy()) for b in LINK_BODIES
+        }
+
     def ee(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """End-effector position (..., 2) m and velocity (..., 2) m/s from q, qd (..., 2)."""
+        """End-effector position (..., 2) m and velocity (..., 2) m/s from q, qd (..., 2) (analytic FK)."""
         return self.kin.fk(q), self.kin.task_velocity(q, qd)
+
+    def task_map(self, n_samples: int = 64) -> np.ndarray:
+        """C (5, 2) of :func:`~arm_imitation.task.state.fit_task_map` from MuJoCo's own kinematics of the
+        end-effector site at seeded random joint angles (any base offset, rotation or reflection)."""
+        data = mujoco.MjData(self.model)
+        site = self.site_id()
+        q = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(n_samples, 2))
+        ee = np.empty((n_samples, 2))
+        for i, qi in enumerate(q):
+            data.qpos[:] = qi
+            mujoco.mj_kinematics(self.model, data)
+            ee[i] = data.site_xpos[site, :2]
+        return fit_task_map(q, ee)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of the model's joints, in qpos order."""
+        return tuple(self.model.joint(j).name for j in range(self.model.njnt))
+
+
+def _substeps(period: float, dt: float) -> int:
+    substeps = int(round(period / dt))
+    if substeps < 1 or abs(substeps * dt - period) > 1e-9:
+        raise ConfigError(f"control_period {period} s is not a whole multiple of the timestep {dt} s")
+    return substeps
 
 
 def _check_kinematics(model: mujoco.MjModel, kin: TwoLinkKinematics) -> None:
@@ -62,64 +176,6 @@ def _check_kinematics(model: mujoco.MjModel, kin: TwoLinkKinematics) -> None:
                 f"the MJCF's end effector is not planar 2-link kinematics with links "
                 f"{kin.l1}, {kin.l2} m at the origin (q = {q.tolist()})"
             )
-
-
-def plant_from_demo(mjcf_xml: str, metadata: dict) -> ArmPlant:
-    """Build the plant from a demo's attached MJCF and metadata (control_period, physics_timestep,
-    q_goal, goal_xy, torque_limits, variant). ConfigError if they disagree with the compiled model."""
-    try:
-        model = mujoco.MjModel.from_xml_string(mjcf_xml)
-        period, dt = float(metadata["control_period"]), float(metadata["physics_timestep"])
-        q_goal, goal = np.asarray(metadata["q_goal"], float), np.asarray(metadata["goal_xy"], float)
-        limits = np.asarray(metadata["torque_limits"], float)
-    except KeyError as exc:
-        raise ConfigError(f"demo metadata lacks {exc.args[0]!r}; has {sorted(metadata)}") from None
-    except ValueError as exc:
-        raise ConfigError(f"demo MJCF does not compile: {exc}") from None
-    if model.nq != 2 or model.nu != 2 or abs(model.opt.timestep - dt) > 1e-12:
-        raise ConfigError(
-            f"demo MJCF must have 2 joints, 2 motors and timestep {dt} s "
-            f"(has nq={model.nq}, nu={model.nu}, timestep={model.opt.timestep})"
-        )
-    substeps = int(round(period / dt))
-    if substeps < 1 or abs(substeps * dt - period) > 1e-9:
-        raise ConfigError(f"control_period {period} s is not a whole multiple of the timestep {dt} s")
-    if not np.allclose(np.abs(model.actuator_ctrlrange[:, 1]), limits, rtol=0, atol=1e-12):
-        raise ConfigError(
-            f"metadata torque_limits {limits.tolist()} differ from the MJCF ctrlrange "
-            f"{model.actuator_ctrlrange.tolist()}"
-        )
-    kin = TwoLinkKinematics(
-        float(np.linalg.norm(model.body(ELBOW_BODY).pos)), float(np.linalg.norm(model.site(EE_SITE).pos))
-    )
-    _check_kinematics(model, kin)
-    return ArmPlant(mjcf_xml, model, period, substeps, q_goal, goal, limits, kin, str(metadata.get("variant", "")))
-
-
-class JointPD:
-    """Reference state-feedback controller with the policy interface (also a test fixture):
-    tau = u0 − Kp (q − q_goal) − Kd qd; Kp, Kd (2, 2) N·m/rad, N·m·s/rad; u0 (2,) N·m."""
-
-    method = "pd"
-
-    def __init__(self, q_goal, kp, kd, u0=(0.0, 0.0)) -> None:
-        self.q_goal = np.asarray(q_goal, float)
-        self.kp, self.kd = np.atleast_2d(np.asarray(kp, float)), np.atleast_2d(np.asarray(kd, float))
-        self.u0 = np.asarray(u0, float)
-        if self.kp.shape == (1, 1):
-            self.kp = self.kp[0, 0] * np.eye(2)
-        if self.kd.shape == (1, 1):
-            self.kd = self.kd[0, 0] * np.eye(2)
-
-    def state(self, q, qd) -> np.ndarray:
-        """[q − q_goal, qd] (B, 4)."""
-        return np.concatenate([np.atleast_2d(q) - self.q_goal, np.atleast_2d(qd)], axis=-1)
-
-    def act(self, q, qd) -> np.ndarray:
-        """Torque (B, 2) N·m, computed element-wise per row (no BLAS): row results never depend on B."""
-        e, qd = np.atleast_2d(q) - self.q_goal, np.atleast_2d(qd)
-        kp, kd = self.kp, self.kd
-        return self.u0 - (e[:, :1] * kp[:, 0] + e[:, 1:] * kp[:, 1]) - (qd[:, :1] * kd[:, 0] + qd[:, 1:] * kd[:, 1])
 
 
 def scaled_model(

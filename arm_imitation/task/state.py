@@ -1,7 +1,8 @@
 """The learner's state from joint measurements: joint ``[q − q_goal, q̇]`` or task ``[y − y_goal, ẏ]``.
 
-The task map is planar 2-link forward kinematics identified exactly from MuJoCo's own kinematics of
-the demos' MJCF (any base offset, rotation or reflection), so training and deployment use one map.
+The task map is planar 2-link forward kinematics identified exactly from samples of the plant's own
+kinematics (``sim.plant.Plant.task_map``; any base offset, rotation or reflection), so training and
+deployment use one map. Pure numpy.
 """
 
 from __future__ import annotations
@@ -42,29 +43,6 @@ def fit_task_map(q: np.ndarray, ee: np.ndarray, tol: float = 1e-9) -> np.ndarray
             f"(worst residual {worst:.3g} m > {tol} m); cannot build the task-space state"
         )
     return C
-
-
-def task_map_from_mjcf(xml: str, n_samples: int = 64) -> np.ndarray:
-    """C (5, 2) of :func:`fit_task_map` from MuJoCo's own kinematics of the demos' attached MJCF.
-
-    (The recorded ee samples are not used: they are read after mj_step, one physics step behind q.)
-    """
-    import mujoco
-
-    from arm_imitation.sim.arm import EE_SITE
-
-    model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
-    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, EE_SITE)
-    if site < 0 or model.nq != 2:
-        raise McapReadError(f"demo MJCF must have 2 joints and a site {EE_SITE!r} (nq={model.nq}, site={site})")
-    q = np.random.default_rng(0).uniform(-np.pi, np.pi, size=(n_samples, 2))
-    ee = np.empty((n_samples, 2))
-    for i, qi in enumerate(q):
-        data.qpos[:] = qi
-        mujoco.mj_kinematics(model, data)
-        ee[i] = data.site_xpos[site, :2]
-    return fit_task_map(q, ee)
 
 
 def state_from_joints(q: np.ndarray, qd: np.ndarray, space: str, q_goal, task_map) -> np.ndarray:
