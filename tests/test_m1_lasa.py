@@ -14,6 +14,7 @@ from arm_imitation.errors import ConfigError, UnknownShapeError
 from arm_imitation.koopman.converse import least_squares_A, shrink_to_schur
 from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.paper.m1 import skel as ml
+from arm_imitation.paper.m1.methods import get_method
 from arm_imitation.task import lasa
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,7 +90,7 @@ def test_bad_fold_and_shape_are_clear_errors():
     with pytest.raises(ConfigError, match="valid"):
         ml.SkelConfig(init="converse")
     with pytest.raises(ConfigError, match="skel"):
-        mb.get_method("dmd")
+        get_method("dmd")
 
 
 def test_metrics_are_exact_on_known_cases():

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+import torch
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.converse import least_squares_AB
 from arm_imitation.paper import scalability as sc
 
 
@@ -33,9 +35,9 @@ def test_demonstrations_follow_the_dynamics_and_the_expert():
     assert sc.relative_imitation_error(np.zeros((6, 6)), d.flat("X"), d.flat("U_label")) == pytest.approx(1.0)
     again = sc.make_demo(6, cfg)
     np.testing.assert_array_equal(again.U, d.U)
-    A_hat, B_hat = sc.least_squares_AB(d.flat("X"), d.flat("U"), d.flat("X_next"))
-    np.testing.assert_allclose(A_hat, d.A, atol=1e-10)
-    np.testing.assert_allclose(B_hat, d.B, atol=1e-10)
+    A_hat, B_hat = least_squares_AB(*(torch.from_numpy(d.flat(k))[None] for k in ("X", "U", "X_next")))
+    np.testing.assert_allclose(A_hat[0].numpy(), d.A, atol=1e-10)
+    np.testing.assert_allclose(B_hat[0].numpy(), d.B, atol=1e-10)
 
 
 def test_lmi_projection_satisfies_the_lmi_and_keeps_feasible_points():

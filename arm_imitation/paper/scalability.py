@@ -33,7 +33,7 @@ import torch
 
 from arm_imitation.errors import ConfigError, StabilityError
 from arm_imitation.koopman.alpha import AlphaConfig
-from arm_imitation.koopman.converse import lqr_gain
+from arm_imitation.koopman.converse import least_squares_AB, lqr_gain
 from arm_imitation.koopman.m2 import M2, M2Config
 
 METHODS = ("ours", "pgd")
@@ -109,13 +109,6 @@ def make_demo(n: int, cfg: DemoConfig) -> Demo:
 def relative_imitation_error(K: np.ndarray, X: np.ndarray, U_label: np.ndarray) -> float:
     """e(K) = Σ |u*_i − K x_i|² / Σ |u*_i|²: K (m, n), X (M, n), U_label (M, m)."""
     return float(((U_label - X @ K.T) ** 2).sum() / (U_label**2).sum())
-
-
-def least_squares_AB(X: np.ndarray, U: np.ndarray, X_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """argmin Σ |x⁺ − A x − B u|²: X, X_next (M, n), U (M, m) -> Â (n, n), B̂ (n, m)."""
-    n = X.shape[1]
-    AB = np.linalg.lstsq(np.hstack([X, U]), X_next, rcond=None)[0].T
-    return AB[:, :n], AB[:, n:]
 
 
 @dataclass
@@ -273,7 +266,9 @@ def run_pgd(demo: Demo, cfg: StudyConfig) -> RunResult:
     """Havens & Hu PGD from K = 0 (L = 0, Q = I, projected), (Â, B̂) by least squares; see module docstring."""
     t0 = time.perf_counter()
     X, UL = demo.flat("X"), demo.flat("U_label")
-    A_hat, B_hat = least_squares_AB(X, demo.flat("U"), demo.flat("X_next"))
+    A_hat, B_hat = (
+        t[0].numpy() for t in least_squares_AB(*(torch.from_numpy(demo.flat(k))[None] for k in ("X", "U", "X_next")))
+    )
     proj = LMIProjector(A_hat, B_hat, cfg.lmi_margin, cfg.solver, cfg.solver_eps)
     G0, C0 = X.T @ X / len(X), UL.T @ X / len(X)
     eta = cfg.step_scale / (2.0 * np.linalg.eigvalsh(G0)[-1])

@@ -1,12 +1,10 @@
-"""LKIS and SOC baselines on the M1 LASA protocol (paper Fig. 4): runners for m1_lasa_bench.METHODS.
+"""LKIS and SOC baselines on the M1 LASA protocol (paper Fig. 4): runners of ``paper.m1.methods``.
 
-Registered into ``m1_lasa_bench.METHODS`` by tools/lasa_m1_benchmark.py (importing this module from
-m1_lasa_bench would be circular).
 Same protocol, folds, seeds (fit_seed), packing, scoring and record fields as "skel".
 LKIS: same φ / φ_L sizes as SKEL (N = 20, (50, 50) ReLU, alpha_rec = 1e3), same identity decoder
 init, same Adam + cosine schedule; K frozen from the fold's full training set after training.
 SOC: fixed lifting ("poly" degree 2 by default: z = [x; degree-2 monomials], N = 14; or "state": z = x);
---epochs is its iteration cap (pass --epochs 2000; the tool's default 400 is SKEL's). Run with --threads 1:
+--epochs is its iteration cap (pass --epochs 2000; the benchmark's default 400 is SKEL's). Run with --threads 1:
 its many small batched SVDs ran ~6x slower with 2 threads on the shared cores.
 """
 
@@ -19,7 +17,7 @@ from dataclasses import dataclass
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
 from arm_imitation.koopman.soc import SOC, SOCConfig
-from arm_imitation.paper.m1.runner import BenchmarkRun, Method, plan_batches
+from arm_imitation.paper.m1.runner import BenchmarkRun, plan_batches
 from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
 
 
@@ -114,6 +112,3 @@ def run_soc(folds: Sequence[FoldData], cfg: SocBenchConfig) -> BenchmarkRun:
         _fill(run, "soc", cfg, folds, idx, b, model, time.perf_counter() - t0, hist[-1])
     run.wall_seconds = time.perf_counter() - start
     return run
-
-
-BASELINES = {"lkis": Method(LkisBenchConfig, run_lkis), "soc": Method(SocBenchConfig, run_soc)}

@@ -34,10 +34,8 @@ from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.paper.m1 import skel as ml
-from arm_imitation.paper.m1.baselines import BASELINES
+from arm_imitation.paper.m1.methods import METHODS, get_method
 from arm_imitation.task import lasa
-
-mb.METHODS.update(BASELINES)
 
 SETS = {"single": lasa.SINGLE_SHAPES, "multi": lasa.MULTI_SHAPES, "all": lasa.SHAPES}
 QUICK = {"single": ("Angle", "Sine"), "multi": ("Multi_Models_1",), "all": ("Angle", "Multi_Models_1")}
@@ -51,7 +49,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--set", choices=sorted(SETS), default="single", help="shape set (default: the 26 single shapes)")
     p.add_argument("--multi", action="store_true", help="same as --set multi (the 4 Multi_Models shapes)")
     p.add_argument("--fold", type=int, nargs="+", help="held-out demo indices 0-6 (default: all 7)")
-    p.add_argument("--method", default="skel", help=f"one of {sorted(mb.METHODS)}")
+    p.add_argument("--method", default="skel", help=f"one of {sorted(METHODS)}")
     p.add_argument(
         "--quick", action="store_true", help=f"CI smoke: 2 shapes, folds {QUICK_FOLDS}, {QUICK_EPOCHS} epochs"
     )
@@ -183,7 +181,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         shapes, fold_ids, epochs = selection(args)
-        method = mb.get_method(args.method)
+        method = get_method(args.method)
         overrides = parse_options(method.config, args.option)
         cfg = method.config(
             **{

@@ -35,7 +35,7 @@ from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.paper.m1 import skel as ml
-from arm_imitation.paper.m1.baselines import BASELINES
+from arm_imitation.paper.m1.methods import get_method
 from arm_imitation.task import lasa
 
 METHODS = ("skel", "lkis")
@@ -76,7 +76,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
 
 def train(method: str, folds: list[ml.FoldData], epochs: int | None, seed: int) -> mb.BenchmarkRun:
     """One batched fit of ``method`` ("skel" | "lkis") over ``folds`` (runner of lasa_m1_benchmark.py)."""
-    m = {**mb.METHODS, **BASELINES}[method]
+    m = get_method(method)
     opts = {"seed": seed, "workers": 1, "progress": False, **({"epochs": epochs} if epochs else {})}
     return m.run(folds, m.config(**opts))
 

@@ -1,8 +1,7 @@
-"""Running the M1 LASA benchmark: batching folds, worker processes, method registry, aggregates.
+"""Running the M1 LASA benchmark: batching folds into batched fits, the SKEL runner, aggregates.
 
-A method is a config dataclass (accepting at least epochs, seed, batch_size, workers, threads,
-progress) plus a runner ``run(folds, config) -> BenchmarkRun``. Only "skel" exists; the LKIS and
-SOC baselines (issue 6) register in :data:`METHODS`.
+A runner ``run(folds, config) -> BenchmarkRun`` fits every fold and scores it; the registry of
+runners is :mod:`arm_imitation.paper.m1.methods`.
 """
 
 from __future__ import annotations
@@ -10,14 +9,13 @@ from __future__ import annotations
 import math
 import multiprocessing
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.m1 import M1
 from arm_imitation.paper.m1.skel import FoldData, SkelConfig, build_model, fit_seed, score, train_skel
 
@@ -86,25 +84,6 @@ def run_skel(folds: Sequence[FoldData], cfg: SkelConfig) -> BenchmarkRun:
             }
     run.wall_seconds = time.perf_counter() - start
     return run
-
-
-@dataclass(frozen=True)
-class Method:
-    """A benchmark method: its config dataclass and runner."""
-
-    config: type
-    run: Callable[[Sequence[FoldData], object], BenchmarkRun]
-
-
-METHODS: dict[str, Method] = {"skel": Method(SkelConfig, run_skel)}
-"""Method name -> Method. LKIS and SOC baselines register here later."""
-
-
-def get_method(name: str) -> Method:
-    """Method ``name``; ConfigError listing the valid names otherwise."""
-    if name not in METHODS:
-        raise ConfigError(f"unknown method {name!r}; valid: {sorted(METHODS)}")
-    return METHODS[name]
 
 
 def summarize(records: Sequence[dict]) -> dict:

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.eval.scoring import nse
 from arm_imitation.koopman.converse import converse_stable, least_squares_A, shrink_to_schur
 from arm_imitation.koopman.fit import adam_full_batch, warmup_cosine
 from arm_imitation.koopman.m1 import M1, M1Config
@@ -268,11 +269,6 @@ def simulate(model: M1, folds: Sequence[FoldData], x0: np.ndarray, steps: int) -
     scale = torch.from_numpy(np.stack([f.scale for f in folds]))[:, None, None, :]
     z0 = model.encode(torch.as_tensor(x0, dtype=torch.float64) / scale[:, :, 0])
     return (model.decode(power_rollout(model.A(), z0, steps)) * scale).numpy()
-
-
-def nse(pred: np.ndarray, true: np.ndarray) -> float:
-    """Σ_t |x̂_t − x̃_t|² / Σ_t |x̃_t|² over (T, d) arrays (same T)."""
-    return float(((pred - true) ** 2).sum() / (true**2).sum())
 
 
 def pos_rmse(pred: np.ndarray, true: np.ndarray) -> float:
