@@ -107,10 +107,10 @@ class Alpha(nn.Module):
         if self.net is None:
             off = _bcast(self.u_eq, x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
             return torch.zeros(*x.shape[:-1], self.n_u, dtype=x.dtype), off.expand(*x.shape[:-1], self.n_u)
-        out0 = None
+        out, out0 = self.net(x), None  # net(x) first: the autograd accumulation order is part of the result
         if cfg.s_mode == "normalized" or cfg.anchored:
             out0 = _bcast(self.net(torch.zeros(x.shape[0], 1, self.n_x, dtype=x.dtype))[:, 0], x)
-        return coupling_scale_shift(self.net(x), out0, _bcast(self.u_eq, x), cfg, torch.tanh)
+        return coupling_scale_shift(out, out0, _bcast(self.u_eq, x), cfg, torch.tanh)
 
     def forward(self, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         s, off = self.scale_shift(x)

@@ -7,7 +7,7 @@ Lifting (fixed, not learned — the choice documented for Fig. 4): "poly" (defau
 monomials of x of degree 2..degree], degree 2: N = 14 for the LASA state [pos; vel]) or "state"
 (z = x, N = n_x: a stable linear model of the state itself); both have φ(0) = 0 and the exact left
 inverse [I 0]. On the LASA protocol "poly" (degree 2) gave no NSE > 1 outlier, as the paper reports
-for SOC, and "state" gave 6 of 182 (see the helper-H report).
+for SOC, and "state" gave 6 of 182.
 
 Fit: min ‖(Y − A X) W^{1/2}‖²_F over the lifted one-step pairs, W = per-trajectory weights
 1 / (number of pairs) (the paper's ‖Y − AX‖²_F up to a constant when all trajectories have the same

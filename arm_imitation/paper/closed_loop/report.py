@@ -1,4 +1,4 @@
-"""Closed-loop study (issue 5 acceptance table, Fig. 4(c) and Fig. 5 equivalents).
+"""Closed-loop study on the arm: per-job table, overall medians, paired comparison, Fig. 4(c) and Fig. 5.
 
     python tools/closed_loop_study.py [--shapes Angle CShape ...] [--variants vertical table]
         [--methods m2_coupling m2_linear bc m2_linear:c1=10 ...] [--seeds 0 1 2] [--folds 6 | all]
