@@ -11,15 +11,16 @@ from pathlib import Path
 import pytest
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.paper.closed_loop.report import paired_vs
 from arm_imitation.paper.closed_loop.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tool():
-    from arm_imitation.paper.closed_loop import report
+    from arm_imitation.paper.closed_loop import run
 
-    return report
+    return run
 
 
 def test_parse_method_specs_map_to_train_settings():
@@ -54,7 +55,7 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
         [
             sys.executable,
             "-m",
-            "arm_imitation.paper.closed_loop.report",
+            "arm_imitation.paper.closed_loop.run",
             "--quick",
             "--methods",
             "m2_coupling",
@@ -112,7 +113,6 @@ def _rec(method, shape, seed, nse):
 
 
 def test_paired_vs_bc_pairs_by_job_and_treats_double_failures_as_ties():
-    tool = _tool()
     recs = [
         _rec("bc", "A", 0, 0.3),
         _rec("m2", "A", 0, 0.1),
@@ -122,6 +122,6 @@ def test_paired_vs_bc_pairs_by_job_and_treats_double_failures_as_ties():
         _rec("m2", "C", 1, None),
         _rec("m2", "D", 0, 0.5),
     ]  # D: no BC partner
-    c = tool.paired_vs(recs)["m2"]
+    c = paired_vs(recs)["m2"]
     assert c["n"] == 3 and c["median"] == 0.0 and c["fraction_values_lower"] == pytest.approx(1 / 3)
-    assert tool.paired_vs([r for r in recs if r["method"] == "m2"]) == {}
+    assert paired_vs([r for r in recs if r["method"] == "m2"]) == {}

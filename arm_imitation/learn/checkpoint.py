@@ -25,7 +25,7 @@ from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError
 
 SCHEMA_VERSION = 1
-KIND = "arm_imitation.learn.deploy"
+KIND = "arm_imitation.policy"
 WEIGHTS_FILE = "policy.safetensors"
 CONFIG_FILE = "config.json"
 RESUME_WEIGHTS = "resume.safetensors"

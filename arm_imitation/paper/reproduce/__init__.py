@@ -1,0 +1,1 @@
+"""The paper's reproduction: steps (subprocess commands), the report, the command line."""
