@@ -11,24 +11,33 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "arm_imitation"
 HEAVY = ("mujoco", "dm_control", "mcap", "mcap_ros2", "rerun", "matplotlib")
-PURE = ["arm_imitation.task", "arm_imitation.koopman", "arm_imitation.eval.scoring", "arm_imitation.eval.stats",
-        "arm_imitation.data.demo", "arm_imitation.data.augment"]
+PURE = [
+    "arm_imitation.task",
+    "arm_imitation.koopman",
+    "arm_imitation.eval.scoring",
+    "arm_imitation.eval.stats",
+    "arm_imitation.data.demo",
+    "arm_imitation.data.augment",
+]
 
 
 def _modules(prefix: str) -> list[str]:
     base = PKG.parent / prefix.replace(".", "/")
     if base.with_suffix(".py").is_file():
         return [prefix]
-    return sorted(".".join(p.relative_to(PKG.parent).with_suffix("").parts) for p in base.rglob("*.py")
-                  if p.name != "__init__.py")
+    return sorted(
+        ".".join(p.relative_to(PKG.parent).with_suffix("").parts) for p in base.rglob("*.py") if p.name != "__init__.py"
+    )
 
 
 @pytest.mark.parametrize("prefix", PURE)
 def test_pure_modules_import_no_simulator_file_or_viewer_library(prefix):
     mods = _modules(prefix)
-    code = ("import importlib, sys\n"
-            f"for m in {mods!r}: importlib.import_module(m)\n"
-            f"print(sorted(k for k in {HEAVY!r} if k in sys.modules))")
+    code = (
+        "import importlib, sys\n"
+        f"for m in {mods!r}: importlib.import_module(m)\n"
+        f"print(sorted(k for k in {HEAVY!r} if k in sys.modules))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", f"{prefix} pulls in {out.stdout.strip()}"
 
@@ -69,7 +78,7 @@ def test_import_graph_has_no_cycle():
             if m not in graph:
                 continue
             if state.get(m) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(m):] + [m]))
+                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(m) :] + [m]))
             if m not in state:
                 visit(m)
         stack.pop()
@@ -81,6 +90,9 @@ def test_import_graph_has_no_cycle():
 
 
 def test_nothing_in_the_package_imports_the_cli():
-    users = sorted(n for n, deps in _graph().items() if not n.startswith("arm_imitation.cli")
-                   and any(d.startswith("arm_imitation.cli") for d in deps))
+    users = sorted(
+        n
+        for n, deps in _graph().items()
+        if not n.startswith("arm_imitation.cli") and any(d.startswith("arm_imitation.cli") for d in deps)
+    )
     assert users == []
