@@ -18,7 +18,7 @@ from arm_imitation.atomic import atomic_write_json
 from arm_imitation.cli.common import run_command
 from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
 from arm_imitation.data.recorder import RecordConfig
-from arm_imitation.data.recording import default_workers, record, remove_stale
+from arm_imitation.data.recording import record, remove_stale
 from arm_imitation.data.summary import format_table, summarize, worst_clean
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
 from arm_imitation.sim.arm import VARIANTS, ArmConfig
@@ -67,7 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     aug.add_argument("--goal-radius", type=float, default=0.015, help="m, goal offset radius")
     aug.add_argument("--goal-duration", type=float, default=2.0, help="s per goal-regulation episode")
     p.add_argument("--seed", type=int, default=0, help="run seed (each episode derives its own)")
-    p.add_argument("--workers", type=int, default=default_workers(), help="processes")
+    p.add_argument(
+        "--workers", type=int, default=1, help="demos recorded at once (more than 1: Ray tasks on a local Ray)"
+    )
+    p.add_argument("--address", help="record on an existing Ray cluster (host:port; default RAY_ADDRESS)")
     p.add_argument("--summary-json", type=Path, metavar="PATH", help="also write the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -126,7 +129,7 @@ def _record(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     shapes, demos = _selection(args)
     start = time.perf_counter()
-    rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress)
+    rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress, args.address)
     wall = time.perf_counter() - start
     stale = remove_stale(args.out, shapes, demos, rows)
     table = summarize(rows)

@@ -1,4 +1,4 @@
-"""Record demonstrations: plan every (shape, demo) first, then simulate and write them, in parallel.
+"""Record demonstrations: plan every (shape, demo) first, then simulate and write them (sweep tasks).
 
 ``record(cfg, shapes, demos, out)`` is what ``record-demos`` runs; ``remove_stale`` deletes the
 episode files of the recorded demos that this recording did not write.
@@ -6,61 +6,59 @@ episode files of the recorded demos that this recording did not write.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
-import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
+from arm_imitation.errors import SimulationError, TorqueSaturationError
+from arm_imitation.sweep.runner import RunnerConfig, Task, run
+from arm_imitation.sweep.store import job_key
 from arm_imitation.task.lasa import SHAPES
 
 
-def default_workers() -> int:
-    """Processes to record with: the CPUs this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-_RECORDER: DemoRecorder | None = None
-
-
-def _init_worker(cfg: RecordConfig, xml: str) -> None:
-    global _RECORDER
-    _RECORDER = DemoRecorder(cfg, xml)
-
-
-def _task(job: tuple[str, int, str]) -> list[EpisodeStats]:
-    shape, k, out = job
-    return _RECORDER.record(shape, k, Path(out))
+def record_demo(cfg: RecordConfig, xml: str, shape: str, k: int, out: str) -> list[EpisodeStats]:
+    """Simulate and write every episode of demo ``k`` of ``shape`` (one sweep task)."""
+    return DemoRecorder(cfg, xml).record(shape, k, Path(out))
 
 
 def record(
-    cfg: RecordConfig, shapes: list[str], demos: list[int], out: Path, workers: int = 1, progress: bool = True
+    cfg: RecordConfig,
+    shapes: list[str],
+    demos: list[int],
+    out: Path,
+    workers: int = 1,
+    progress: bool = True,
+    address: str | None = None,
 ) -> list[EpisodeStats]:
-    """Check every (shape, demo), then record them on ``workers`` processes; stats of every file."""
+    """Check every (shape, demo), then record them (in this process for one worker and no cluster,
+    else as Ray tasks on a local Ray with ``workers`` CPUs or on the cluster at ``address``); stats
+    of every file. SimulationError if any demo failed (the others are still written)."""
     plans = {(s, k): plan_demo(cfg, s, k) for s in shapes for k in demos}  # fails before writing
-    jobs = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
-    jobs = [(s, k, str(out)) for s, k in jobs]
-    recorder = DemoRecorder(cfg)
-    rows: list[EpisodeStats] = []
-    bar = tqdm(total=len(jobs), unit="demo", desc="record-demos", disable=not progress)
-    if workers <= 1 or len(jobs) == 1:
-        _init_worker(cfg, recorder.plant.xml)
-        for job in jobs:
-            rows += _task(job)
-            bar.update()
-    else:
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ctx.Pool(min(workers, len(jobs)), _init_worker, (cfg, recorder.plant.xml)) as pool:
-            for result in pool.imap_unordered(_task, jobs):
-                rows += result
-                bar.update()
-    bar.close()
+    order = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
+    xml = DemoRecorder(cfg).plant.xml
+    tasks = [Task(job_key([s, k]), record_demo, (cfg, xml, s, k, str(out)), f"{s} demo {k}") for s, k in order]
+    inline = workers <= 1 and not (address or os.environ.get("RAY_ADDRESS"))
+    runner = RunnerConfig(
+        workers=workers,
+        address=address,
+        retries=0,
+        backend="inline" if inline else "ray",
+        progress=progress,
+        desc="record-demos",
+    )
+    outcomes = run(tasks, runner)
+    bad = [o for o in outcomes if not o.ok]
+    if bad:
+        raise _failure(bad[0].error, [o.task.label for o in bad])
+    rows = [row for o in outcomes for row in o.value]
     return sorted(rows, key=lambda r: (SHAPES.index(r.shape), r.demo_index, r.tag != "clean", r.tag))
+
+
+def _failure(text: str, labels: list[str]) -> Exception:
+    """The error of a failed recording task (its traceback text ends with the exception's line)."""
+    last = text.strip().splitlines()[-1]
+    cls = TorqueSaturationError if last.startswith("arm_imitation.errors.TorqueSaturationError") else SimulationError
+    return cls(f"recording failed for {', '.join(labels)}: {last}")
 
 
 def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[EpisodeStats]) -> list[Path]:

@@ -6,8 +6,8 @@ is rolled out from demo k. A *method spec* is ``name[:key=val,...]`` with name a
 preset (``learn.policies.PRESETS``) and each key a TrainSettings field (``m2_linear:c1=10``).
 
 Layout under ``work``: ``demos/<variant>/<Shape>/demo_*.mcap`` (recorded once, marked by
-``.recorded.json``) and ``runs/<variant>/<Shape>/<spec>/s<seed>_f<fold>/`` (train-policy run +
-``eval/metrics.json`` + ``study_record.json``, reused when its key matches).
+``.recorded.json``), ``runs/<variant>/<Shape>/<spec>/s<seed>_f<fold>/`` (the training run and its
+``eval/metrics.json``) and ``jobs/<key>.json`` (the sweep store: one record per finished job).
 """
 
 from __future__ import annotations
@@ -204,29 +204,31 @@ def summarize_metrics(metrics: dict) -> dict:
     }
 
 
-def job_key(job: Job, cfg: StudyConfig) -> dict:
-    """What must match for a cached job record to be reused."""
+def job_config(job: Job, cfg: StudyConfig) -> dict:
+    """Everything a job's result depends on besides its data (JSON-ready; paths relative to the work folder)."""
+    settings = train_settings(job, Path("D/v/s"), cfg)
     return {
-        "train": settings_to_dict(dataclasses.replace(train_settings(job, Path("D/v/s"), cfg), demo_dir=Path("D"))),
+        "train": settings_to_dict(dataclasses.replace(settings, demo_dir=Path("D"))),
         "scenarios": list(cfg.scenarios),
         "scenario": json.loads(json.dumps(cfg.scenario.__dict__)),
     }
 
 
+def record_shape(root: Path, variant: str, shape: str) -> str:
+    """Record ``root/<variant>/<shape>`` (unless done) and return the fingerprint of its files."""
+    from arm_imitation.learn.dataset import file_hashes
+
+    return file_hashes(ensure_demos(root, variant, shape))[1]
+
+
 def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
-    """Record (cached), train and evaluate one job; returns its results.json record (cached on disk)."""
+    """Train and evaluate one job on its recorded demos; returns its results.json record."""
     run = job.run_dir(work)
-    key = job_key(job, cfg)
-    cache = run / "study_record.json"
-    if cache.exists():
-        rec = json.loads(cache.read_text())
-        if rec.get("key") == key:
-            return rec
-    folder = ensure_demos(work / "demos", job.variant, job.shape)
+    folder = work / "demos" / job.variant / job.shape
     t0 = time.perf_counter()
     train_info = _train(job, folder, cfg)
     summary = summarize_metrics(_evaluate(run, folder, cfg))
-    rec = {
+    return {
         "shape": job.shape,
         "variant": job.variant,
         "method": job.method.label,
@@ -236,7 +238,41 @@ def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
         **summary,
         "job_s": time.perf_counter() - t0,
         "run_dir": str(run),
-        "key": key,
     }
-    atomic_write_json(cache, rec)
-    return rec
+
+
+def study_from_dict(values: dict) -> StudyConfig:
+    """StudyConfig of a grid file's contents: shapes, variants, methods (spec strings), seeds, folds
+    (or "all"), scenarios, n_perturbed, n_pushes, max_iters, threads (ConfigError on anything else)."""
+    known = {
+        "shapes",
+        "variants",
+        "methods",
+        "seeds",
+        "folds",
+        "scenarios",
+        "n_perturbed",
+        "n_pushes",
+        "max_iters",
+        "threads",
+    }
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"unknown grid keys {unknown}; valid: {sorted(known)}")
+    missing = [k for k in ("shapes", "methods") if k not in values]
+    if missing:
+        raise ConfigError(f"grid lacks {missing}")
+    v = dict(values)
+    folds = tuple(range(7)) if v.get("folds") == "all" else tuple(int(k) for k in v.get("folds", (6,)))
+    scenario = ScenarioConfig(**{k: int(v.pop(k)) for k in ("n_perturbed", "n_pushes") if k in v})
+    return StudyConfig(
+        shapes=tuple(v["shapes"]),
+        variants=tuple(v.get("variants", ("vertical", "table"))),
+        methods=tuple(parse_method(m) for m in v["methods"]),
+        seeds=tuple(int(x) for x in v.get("seeds", (0,))),
+        folds=folds,
+        scenarios=tuple(v.get("scenarios", SCENARIOS)),
+        scenario=scenario,
+        max_iters=v.get("max_iters"),
+        threads=int(v.get("threads", 1)),
+    )

@@ -17,14 +17,13 @@ from dataclasses import dataclass
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
 from arm_imitation.koopman.soc import SOC, SOCConfig
-from arm_imitation.paper.m1.runner import BenchmarkRun, plan_batches
+from arm_imitation.paper.m1.runner import BenchmarkRun, run_batched
 from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
 
 
 @dataclass
 class LkisBenchConfig(FitExecution):
-    """LKIS on LASA (execution fields: ``FitExecution``; workers > 1 is accepted but batches run in
-    this process)."""
+    """LKIS on LASA (execution fields: ``FitExecution``)."""
 
     epochs: int = 400
     lr: float = 3e-3
@@ -57,58 +56,56 @@ class SocBenchConfig(FitExecution):
         SOCConfig(n_models=1, n_x=N_X, lifting=self.lifting, degree=self.degree, iters=self.epochs)  # validates
 
 
-def _fill(run: BenchmarkRun, method: str, cfg, folds, idx, b, model, seconds, final_loss) -> None:
-    sub = [folds[i] for i in idx]
-    for i, r in zip(idx, score(model, sub)):
-        run.records[i] = {
-            **r,
-            "method": method,
-            "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
-            "epochs": cfg.epochs,
-            "batch": b,
-            "batch_size": len(idx),
-            "train_seconds": seconds / len(idx),
-            "final_loss": float(final_loss),
-        }
-    run.models.append((model, idx))
+def _lkis_model(sub: list[FoldData], cfg: LkisBenchConfig) -> LKIS:
+    seeds = tuple(fit_seed(cfg.seed, f.shape, f.fold) for f in sub)
+    return LKIS(
+        LKISConfig(
+            n_models=len(sub),
+            n_x=N_X,
+            n_z=cfg.n_z,
+            hidden=cfg.hidden,
+            alpha_rec=cfg.alpha_rec,
+            ridge=cfg.ridge,
+            seed=seeds,
+        )
+    )
+
+
+def _scored(model, sub: list[FoldData], t0: float, final_loss: float) -> tuple[list[dict], dict, float]:
+    seconds = time.perf_counter() - t0
+    recs = [{**r, "final_loss": float(final_loss)} for r in score(model, sub)]
+    return recs, {k: v.detach().clone() for k, v in model.state_dict().items()}, seconds
+
+
+def _lkis_batch(sub: list[FoldData], cfg: LkisBenchConfig, desc: str) -> tuple[list[dict], dict, float]:
+    """Train, freeze and score one batched LKIS (a sweep task)."""
+    X, mask = pack(sub)
+    model = _lkis_model(sub, cfg)
+    if cfg.decoder_init == "identity":
+        identity_decoder_init(model, cfg.identity_offset)
+    t0 = time.perf_counter()
+    hist = train_lkis(model, X, mask, LKISTrainConfig(cfg.epochs, cfg.lr, cfg.lr_final_ratio))
+    return _scored(model, sub, t0, hist[-1])
+
+
+def _soc_model(sub: list[FoldData], cfg: SocBenchConfig) -> SOC:
+    return SOC(SOCConfig(n_models=len(sub), n_x=N_X, lifting=cfg.lifting, degree=cfg.degree, iters=cfg.epochs))
+
+
+def _soc_batch(sub: list[FoldData], cfg: SocBenchConfig, desc: str) -> tuple[list[dict], dict, float]:
+    """Fit and score one batched SOC (a sweep task)."""
+    X, mask = pack(sub)
+    model = _soc_model(sub, cfg)
+    t0 = time.perf_counter()
+    hist = model.fit(X, mask)
+    return _scored(model, sub, t0, hist[-1])
 
 
 def run_lkis(folds: Sequence[FoldData], cfg: LkisBenchConfig) -> BenchmarkRun:
     """Train, freeze and score one batched LKIS per batch of folds."""
-    start, run = time.perf_counter(), BenchmarkRun(records=[{} for _ in folds])
-    for b, idx in enumerate(plan_batches(folds, cfg.batch_size)):
-        sub = [folds[i] for i in idx]
-        X, mask = pack(sub)
-        seeds = tuple(fit_seed(cfg.seed, f.shape, f.fold) for f in sub)
-        model = LKIS(
-            LKISConfig(
-                n_models=len(sub),
-                n_x=N_X,
-                n_z=cfg.n_z,
-                hidden=cfg.hidden,
-                alpha_rec=cfg.alpha_rec,
-                ridge=cfg.ridge,
-                seed=seeds,
-            )
-        )
-        if cfg.decoder_init == "identity":
-            identity_decoder_init(model, cfg.identity_offset)
-        t0 = time.perf_counter()
-        hist = train_lkis(model, X, mask, LKISTrainConfig(cfg.epochs, cfg.lr, cfg.lr_final_ratio))
-        _fill(run, "lkis", cfg, folds, idx, b, model, time.perf_counter() - t0, hist[-1])
-    run.wall_seconds = time.perf_counter() - start
-    return run
+    return run_batched("lkis", folds, cfg, _lkis_batch, _lkis_model)
 
 
 def run_soc(folds: Sequence[FoldData], cfg: SocBenchConfig) -> BenchmarkRun:
     """Fit and score one batched SOC per batch of folds."""
-    start, run = time.perf_counter(), BenchmarkRun(records=[{} for _ in folds])
-    for b, idx in enumerate(plan_batches(folds, cfg.batch_size)):
-        sub = [folds[i] for i in idx]
-        X, mask = pack(sub)
-        model = SOC(SOCConfig(n_models=len(sub), n_x=N_X, lifting=cfg.lifting, degree=cfg.degree, iters=cfg.epochs))
-        t0 = time.perf_counter()
-        hist = model.fit(X, mask)
-        _fill(run, "soc", cfg, folds, idx, b, model, time.perf_counter() - t0, hist[-1])
-    run.wall_seconds = time.perf_counter() - start
-    return run
+    return run_batched("soc", folds, cfg, _soc_batch, _soc_model)

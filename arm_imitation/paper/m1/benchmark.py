@@ -62,9 +62,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--workers",
         type=int,
         default=2,
-        help="processes training batches concurrently (default 2: one per core; on shared cores two "
-        "1-thread processes were far faster than one 2-thread process)",
+        help="batches trained concurrently as Ray tasks on a local Ray (default 2: one per core; 1: in this "
+        "process, no Ray)",
     )
+    p.add_argument("--address", help="run the batches on an existing Ray cluster (host:port; default RAY_ADDRESS)")
     p.add_argument(
         "--option",
         nargs="+",
@@ -189,6 +190,7 @@ def main(argv=None) -> int:
                 "seed": args.seed,
                 "batch_size": args.batch_size,
                 "workers": args.workers,
+                "address": args.address,
                 "threads": args.threads,
                 "progress": not args.no_progress,
                 **({"lr": args.lr} if args.lr else {}),

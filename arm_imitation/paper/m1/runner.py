@@ -7,17 +7,19 @@ runners is :mod:`arm_imitation.paper.m1.methods`.
 from __future__ import annotations
 
 import math
-import multiprocessing
+import os
 import time
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.m1 import M1
 from arm_imitation.paper.m1.skel import FoldData, SkelConfig, build_model, fit_seed, score, train_skel
+from arm_imitation.sweep.runner import RunnerConfig, Task, run
+from arm_imitation.sweep.store import job_key
 
 
 def plan_batches(folds: Sequence[FoldData], batch_size: int) -> list[list[int]]:
@@ -39,7 +41,7 @@ class BenchmarkRun:
 
 
 def _skel_batch(folds: list[FoldData], cfg: SkelConfig, desc: str) -> tuple[list[dict], dict, float]:
-    """Train + score one batch (also the worker-process entry point): (records, state_dict, seconds)."""
+    """Train + score one batch (a sweep task): (records, state_dict, training seconds)."""
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
@@ -49,41 +51,55 @@ def _skel_batch(folds: list[FoldData], cfg: SkelConfig, desc: str) -> tuple[list
     return recs, {k: v.detach().clone() for k, v in model.state_dict().items()}, seconds
 
 
-def run_skel(folds: Sequence[FoldData], cfg: SkelConfig) -> BenchmarkRun:
-    """Train and score every fold in batches (``cfg.workers`` processes at once).
+def _runner(cfg) -> RunnerConfig:
+    """In this process for one worker and no cluster; else Ray (local with cfg.workers CPUs, or cfg.address)."""
+    cluster = cfg.address or os.environ.get("RAY_ADDRESS")
+    backend = "inline" if cfg.workers == 1 and not cluster else "ray"
+    return RunnerConfig(workers=cfg.workers, address=cfg.address, retries=1, backend=backend, progress=False)
 
-    train_seconds of a fit = the training wall time of its batch / number of fits in that batch;
-    with several workers, batches overlap in time, so see ``BenchmarkRun.wall_seconds`` for the total.
+
+def run_batched(method: str, folds: Sequence[FoldData], cfg, fit: Callable, build: Callable) -> BenchmarkRun:
+    """Fit every batch of ``folds`` as one sweep task ``fit(sub, cfg, desc) -> (records, state, seconds)``
+    and gather the scored records and the models (``build(sub, cfg)`` loaded with each batch's state).
+
+    train_seconds of a fit = the training time of its batch / number of fits in that batch; batches
+    may overlap in time, so see ``BenchmarkRun.wall_seconds`` for the total.
     """
     start = time.perf_counter()
     batches = plan_batches(folds, cfg.batch_size)
-    jobs = [([folds[i] for i in idx], f"skel {b + 1}/{len(batches)} (E={len(idx)})") for b, idx in enumerate(batches)]
-    if cfg.workers == 1:
-        results = [_skel_batch(sub, cfg, desc) for sub, desc in jobs]
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=cfg.workers, mp_context=ctx) as pool:
-            futures = [pool.submit(_skel_batch, sub, cfg, desc) for sub, desc in jobs]
-            results = [f.result() for f in futures]
+    tasks = []
+    for b, idx in enumerate(batches):
+        desc = f"{method} {b + 1}/{len(batches)} (E={len(idx)})"
+        key = job_key([method, [(folds[i].shape, folds[i].fold) for i in idx]])
+        tasks.append(Task(key, fit, ([folds[i] for i in idx], cfg, desc), desc))
+    outcomes = run(tasks, _runner(cfg))
+    bad = [o for o in outcomes if not o.ok]
+    if bad:
+        raise ConfigError(f"{len(bad)} of {len(tasks)} {method} batches failed; the first:\n{bad[0].error}")
     records: list[dict] = [{}] * len(folds)
-    run = BenchmarkRun(records=records)
-    for b, (idx, (recs, state, seconds)) in enumerate(zip(batches, results)):
-        sub = [folds[i] for i in idx]
-        model = build_model(sub, cfg)
+    result = BenchmarkRun(records=records)
+    for b, (idx, o) in enumerate(zip(batches, outcomes)):
+        recs, state, seconds = o.value
+        model = build([folds[i] for i in idx], cfg)
         model.load_state_dict(state)
-        run.models.append((model, idx))
+        result.models.append((model, idx))
         for i, r in zip(idx, recs):
             records[i] = {
                 **r,
-                "method": "skel",
+                "method": method,
                 "seed": fit_seed(cfg.seed, r["shape"], r["fold"]),
                 "epochs": cfg.epochs,
                 "batch": b,
                 "batch_size": len(idx),
                 "train_seconds": seconds / len(idx),
             }
-    run.wall_seconds = time.perf_counter() - start
-    return run
+    result.wall_seconds = time.perf_counter() - start
+    return result
+
+
+def run_skel(folds: Sequence[FoldData], cfg: SkelConfig) -> BenchmarkRun:
+    """Train and score every fold in batched SKEL models."""
+    return run_batched("skel", folds, cfg, _skel_batch, build_model)
 
 
 def summarize(records: Sequence[dict]) -> dict:

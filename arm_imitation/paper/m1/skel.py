@@ -71,15 +71,17 @@ def fit_seed(base_seed: int, shape: str, fold: int) -> int:
 @dataclass
 class FitExecution:
     """How a batched LASA fit runs; results are equal up to rounding whatever these are.
-    batch_size: most fits per batched model; workers: processes training batches concurrently;
-    threads: torch intra-op threads per process (None: leave the caller's setting); seed: base
-    seed of ``fit_seed``; progress: show a progress bar."""
+    batch_size: most fits per batched model; workers: batches trained concurrently (1: in this
+    process; more: Ray tasks on a local Ray with that many CPUs); address: an existing Ray cluster
+    (host:port) to run the batches on; threads: torch intra-op threads per batch (None: leave the
+    setting); seed: base seed of ``fit_seed``; progress: show a progress bar."""
 
     batch_size: int = 182
     workers: int = 1
     threads: int | None = None
     seed: int = 0
     progress: bool = True
+    address: str | None = None
 
     def check_execution(self) -> None:
         """ConfigError unless batch_size >= 1, workers >= 1 and threads is None or >= 1."""
