@@ -97,6 +97,14 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
         == 0
     )
     assert json.loads((out / "results.json").read_text())["records"] == res["records"]
+    assert "2 finished jobs reused, 0 run" in capsys.readouterr().err
+    # the serial path (no Ray, fresh work folder) gives the same numbers as the Ray tasks
+    serial = tmp_path / "serial"
+    argv = ["--quick", "--methods", "m2_coupling", "bc", "--serial", "--no-plots", "--no-progress"]
+    assert tool.main([*argv, "--work", str(serial / "work"), "--out", str(serial / "out")]) == 0
+    again = json.loads((serial / "out" / "results.json").read_text())["records"]
+    strip = lambda recs: [{k: v for k, v in r.items() if not k.endswith("_s") and k != "run_dir"} for r in recs]  # noqa: E731
+    assert strip(again) == strip(res["records"])
     assert tool.main(["--quick", "--methods", "m9", "--work", str(work), "--out", str(tmp_path / "o2")]) == 2
     assert "valid" in capsys.readouterr().err
 
