@@ -30,6 +30,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--only", nargs="+", metavar="STEP", help=f"run only these steps, of {list(STEPS)}")
     p.add_argument("--quick", action="store_true", help="every tool in its quick (smoke) mode")
     p.add_argument("--force", action="store_true", help="rerun commands whose output already exists")
+    p.add_argument("--address", help="run the sweeps on this Ray cluster (host:port; default a local Ray)")
     p.add_argument("--m1-epochs", type=int, help="override the training epochs of the M1 steps (fig4ab, fig3)")
     return p.parse_args(argv)
 
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
         return 2
     out = args.out or ROOT / ("results/paper_quick" if args.quick else "results/paper")  # default: in the repo
     out = Path(os.path.abspath(out))
-    steps, t0, failed = plan(out, args.quick, args.m1_epochs), time.perf_counter(), []
+    steps, t0, failed = plan(out, args.quick, args.m1_epochs, args.address), time.perf_counter(), []
     for name in names:
         print(f"[reproduce] step {name}: start", flush=True)
         entries = run_step(steps[name], out, args.force)

@@ -60,7 +60,7 @@ def _display(path: Path) -> str:
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
-def fig4ab_step(out: Path, quick: bool, epochs: int | None) -> Step:
+def fig4ab_step(out: Path, quick: bool, epochs: int | None, ray: tuple[str, ...] = ()) -> Step:
     d = out / "fig4ab"
     extra = ["--quick"] if quick else []
     cmds = []
@@ -78,6 +78,7 @@ def fig4ab_step(out: Path, quick: bool, epochs: int | None) -> Step:
                     *extra,
                     *ep,
                     *thr,
+                    *ray,
                     "--no-progress",
                     "--out",
                     _display(d / m),
@@ -117,7 +118,7 @@ def fig3_step(out: Path, quick: bool, epochs: int | None) -> Step:
     )
 
 
-def fig4c_step(out: Path, quick: bool) -> Step:
+def fig4c_step(out: Path, quick: bool, ray: tuple[str, ...] = ("--workers", "2")) -> Step:
     d = out / "fig4c_fig5"
     argv = (
         "-m",
@@ -132,8 +133,7 @@ def fig4c_step(out: Path, quick: bool) -> Step:
         *CLOSED_LOOP_FOLDS,
         "--seeds",
         "0",
-        "--workers",
-        "2",
+        *ray,
         *(["--quick"] if quick else []),
         "--work",
         _display(d / "work"),
@@ -161,12 +161,15 @@ def fig6_step(out: Path, quick: bool) -> Step:
     )
 
 
-def plan(out: Path, quick: bool, epochs: int | None = None) -> dict[str, Step]:
-    """Every step's commands for output folder ``out``."""
+def plan(out: Path, quick: bool, epochs: int | None = None, address: str | None = None) -> dict[str, Step]:
+    """Every step's commands for output folder ``out``; ``address``: the Ray cluster the sweeps of the
+    fig4ab and fig4c_fig5 steps run on (default a local Ray with 2 workers; Fig. 6 measures time
+    per method and always runs alone in its process)."""
+    ray = ("--address", address) if address else ("--workers", "2")
     return {
-        "fig4ab": fig4ab_step(out, quick, epochs),
+        "fig4ab": fig4ab_step(out, quick, epochs, ray),
         "fig3": fig3_step(out, quick, epochs),
-        "fig4c_fig5": fig4c_step(out, quick),
+        "fig4c_fig5": fig4c_step(out, quick, ray),
         "fig6": fig6_step(out, quick),
     }
 
