@@ -125,6 +125,23 @@ def _terms(out) -> dict[str, torch.Tensor]:
     return out if isinstance(out, dict) else {"total": out}
 
 
+def _step(opt: torch.optim.Optimizer, loss_fn: Callable, lr: float) -> tuple[dict[str, torch.Tensor], float]:
+    """One Adam step of size ``lr`` on the summed total loss: (terms, total before the step)."""
+    for group in opt.param_groups:
+        group["lr"] = lr
+    opt.zero_grad(set_to_none=True)
+    terms = _terms(loss_fn())
+    total = terms["total"].sum()
+    total.backward()
+    opt.step()
+    return terms, float(total.detach())
+
+
+def _stopped(state: LoopState, cfg: LoopConfig, should_stop: Callable[[], bool] | None) -> bool:
+    hook = cfg.stop_after is not None and state.step >= cfg.stop_after
+    return hook or (should_stop is not None and should_stop())
+
+
 def run(
     model: torch.nn.Module,
     opt: torch.optim.Optimizer,
@@ -140,46 +157,32 @@ def run(
     """
     from tqdm import tqdm
 
-    start, t0, c0 = state.step, time.perf_counter(), time.process_time()
+    t0, c0 = time.perf_counter(), time.process_time()
     bar = tqdm(
         total=cfg.max_iters,
-        initial=start,
+        initial=state.step,
         disable=not cfg.progress,
         unit=cfg.unit,
         desc=cfg.desc,
         leave=False,
         dynamic_ncols=True,
     )
-    state.status = "running"
+    state.status = "max_iters"
     if cfg.patience > 0 and state.since_best >= cfg.patience:  # resuming a run that had converged
         state.status = "converged"
-        bar.close()
-        return state
     try:
-        while state.step < cfg.max_iters:
-            if (should_stop is not None and should_stop()) or (
-                cfg.stop_after is not None and state.step >= cfg.stop_after
-            ):
+        while state.status == "max_iters" and state.step < cfg.max_iters:
+            if _stopped(state, cfg, should_stop):
                 state.status = "interrupted"
                 break
-            for group in opt.param_groups:
-                group["lr"] = cfg.lr_at(state.step)
-            opt.zero_grad(set_to_none=True)
-            terms = _terms(loss_fn())
-            total = terms["total"].sum()
-            total.backward()
-            opt.step()
-            done = _plateau(state, float(total.detach()), cfg)
+            terms, total = _step(opt, loss_fn, cfg.lr_at(state.step))
+            done = _plateau(state, total, cfg)
             if state.step % cfg.log_every == 0 or done or state.step == cfg.max_iters - 1:
                 row = _record(state, terms)
                 bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k != "step"}, refresh=False)
             state.step += 1
             bar.update(1)
-            if done:
-                state.status = "converged"
-                break
-        else:
-            state.status = "max_iters"
+            state.status = "converged" if done else state.status
     finally:
         bar.close()
         state.elapsed_s += time.perf_counter() - t0

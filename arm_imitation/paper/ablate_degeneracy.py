@@ -50,55 +50,63 @@ def gauge(run: Path, demo_dir: Path) -> dict:
     }
 
 
-def main() -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--demos", type=Path, required=True)
-    p.add_argument("--out", type=Path, default=Path("runs/ablation"))
-    p.add_argument("--max-iters", type=int, default=1500)
-    p.add_argument("--init", choices=("ls", "random"), default="random")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--lr", type=float, default=3e-3)
-    p.add_argument("--warmup", type=int, default=0)
-    args = p.parse_args()
-    rows = []
+    p.add_argument("--demos", type=Path, required=True, help="one shape's demo folder")
+    p.add_argument("--out", type=Path, default=Path("runs/ablation"), help="folder of the variants' runs")
+    p.add_argument("--max-iters", type=int, default=1500, help="Adam iterations per variant")
+    p.add_argument("--init", choices=("ls", "random"), default="random", help="M2 start")
+    p.add_argument("--seed", type=int, default=0, help="model seed")
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam step size")
+    p.add_argument("--warmup", type=int, default=0, help="iterations of lr warm-up")
+    return p.parse_args(argv)
+
+
+def run_variant(name: str, s_mode: str, s_max, c4: float, args) -> dict:
+    """Train one variant and measure its gauge and imitation terms."""
+    out = args.out / name.split(":")[0].replace(" ", "_").replace("(", "").replace(")", "").replace("|", "")
+    s = TrainSettings(
+        demo_dir=args.demos,
+        out=out,
+        s_mode=s_mode,
+        s_max=s_max,
+        c4=c4,
+        max_iters=args.max_iters,
+        patience=0,
+        init=args.init,
+        seed=args.seed,
+        lr=args.lr,
+        warmup=args.warmup,
+        progress=False,
+    )
+    _, m = train(s, overwrite=True)
+    last = m["final_loss"]
+    return {
+        "variant": name,
+        "iterations": m["iterations"],
+        "train_rmse_nm": m["imitation"]["train"]["all"]["rmse_nm"],
+        "heldout_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"],
+        **gauge(out, args.demos),
+        "sl_imit": last["sl_imit"],
+        "u_imit": last["u_imit"],
+    }
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     print(
         f"{'variant':32} {'iters':>5} {'train RMSE':>10} {'held RMSE':>9} {'|B|':>8} {'|K|':>8} "
         f"{'med e^s':>8} {'sl_imit':>9} {'u_imit':>9}",
         flush=True,
     )
+    rows = []
     for name, (s_mode, s_max, c4) in VARIANTS.items():
-        out = args.out / name.split(":")[0].replace(" ", "_").replace("(", "").replace(")", "").replace("|", "")
-        s = TrainSettings(
-            demo_dir=args.demos,
-            out=out,
-            s_mode=s_mode,
-            s_max=s_max,
-            c4=c4,
-            max_iters=args.max_iters,
-            patience=0,
-            init=args.init,
-            seed=args.seed,
-            lr=args.lr,
-            warmup=args.warmup,
-            progress=False,
-        )
-        _, m = train(s, overwrite=True)
-        g = gauge(out, args.demos)
-        last = m["final_loss"]
-        row = {
-            "variant": name,
-            "iterations": m["iterations"],
-            "train_rmse_nm": m["imitation"]["train"]["all"]["rmse_nm"],
-            "heldout_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"],
-            **g,
-            "sl_imit": last["sl_imit"],
-            "u_imit": last["u_imit"],
-        }
-        rows.append(row)
+        r = run_variant(name, s_mode, s_max, c4, args)
+        rows.append(r)
         print(
-            f"{name:32} {row['iterations']:5d} {row['train_rmse_nm']:10.4f} {row['heldout_rmse_nm']:9.4f} "
-            f"{g['B_norm']:8.3g} {g['K_norm']:8.3g} {g['median_exp_s']:8.3g} {row['sl_imit']:9.3g} "
-            f"{row['u_imit']:9.3g}",
+            f"{name:32} {r['iterations']:5d} {r['train_rmse_nm']:10.4f} {r['heldout_rmse_nm']:9.4f} "
+            f"{r['B_norm']:8.3g} {r['K_norm']:8.3g} {r['median_exp_s']:8.3g} {r['sl_imit']:9.3g} "
+            f"{r['u_imit']:9.3g}",
             flush=True,
         )
     atomic_write_json(args.out / "ablation.json", rows)

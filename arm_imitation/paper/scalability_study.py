@@ -182,6 +182,19 @@ def csv_bytes(rows: list[dict]) -> bytes:
     return buf.getvalue().encode()
 
 
+def print_slopes(summary: dict) -> None:
+    """The fitted log-log slopes per method and the speed ratio at the largest common n."""
+    for m, fit in summary["fits"].items():
+        big = summary["fits_largest_3_n"][m]
+        print(
+            f"{m}: slope {fit['slope']:.3f} over {fit['n_points']} runs (n = {fit['n']}); "
+            f"{big['slope']:.3f} over n = {big['n']}"
+        )
+    if "speed_ratio_at_largest_n" in summary:
+        n, ratio = summary["largest_n_both_converged"], summary["speed_ratio_at_largest_n"]
+        print(f"speed ratio pgd/ours at n={n}: {ratio:.2f}")
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     limit_threads(args.threads)
@@ -217,17 +230,7 @@ def main(argv=None) -> int:
     atomic_write_json(args.out / "results.json", doc)
     atomic_write_bytes(args.out / "results.csv", csv_bytes(rows))
     atomic_write_bytes(args.out / "scalability.png", plot(rows, summary, args.methods))
-    for m, fit in summary["fits"].items():
-        big = summary["fits_largest_3_n"][m]
-        print(
-            f"{m}: slope {fit['slope']:.3f} over {fit['n_points']} runs (n = {fit['n']}); "
-            f"{big['slope']:.3f} over n = {big['n']}"
-        )
-    if "speed_ratio_at_largest_n" in summary:
-        print(
-            f"speed ratio pgd/ours at n={summary['largest_n_both_converged']}: "
-            f"{summary['speed_ratio_at_largest_n']:.2f}"
-        )
+    print_slopes(summary)
     print(f"wrote {args.out}/results.json, results.csv, scalability.png")
     return 0
 

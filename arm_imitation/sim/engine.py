@@ -267,6 +267,27 @@ def _start(observers, plant: Plant, batch: RolloutBatch) -> None:
         obs.on_start(info)
 
 
+def _result(run: _Run, batch: RolloutBatch, plant: Plant, wall: float) -> RolloutResult:
+    ee, ee_vel = plant.ee(run.q, run.qd)
+    return RolloutResult(
+        batch.names,
+        batch.scenario,
+        plant.control_period,
+        run.q,
+        run.qd,
+        ee,
+        ee_vel,
+        run.tau,
+        run.tau_cmd,
+        run.lyap,
+        ~run.alive,
+        run.fail_step,
+        run.reason,
+        wall,
+        run.physics,
+    )
+
+
 def simulate(
     plant: Plant,
     policy: TorquePolicy,
@@ -299,24 +320,7 @@ def simulate(
             if k < T - 1:
                 pushes.apply(xfrc, k)
                 _advance(sim, run, k, plant.substeps, stage)
-    ee, ee_vel = plant.ee(run.q, run.qd)
-    result = RolloutResult(
-        batch.names,
-        batch.scenario,
-        plant.control_period,
-        run.q,
-        run.qd,
-        ee,
-        ee_vel,
-        run.tau,
-        run.tau_cmd,
-        run.lyap,
-        ~run.alive,
-        run.fail_step,
-        run.reason,
-        time.perf_counter() - t0,
-        run.physics,
-    )
+    result = _result(run, batch, plant, time.perf_counter() - t0)
     if observers:
         scores = scorer(result) if scorer is not None else []
         for obs in observers:

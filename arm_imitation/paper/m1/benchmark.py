@@ -178,33 +178,22 @@ def plot_rollouts(run: mb.BenchmarkRun, folds: list, shapes: list[str], horizon:
     return rollout_panels(panels), dists
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    try:
-        shapes, fold_ids, epochs = selection(args)
-        method = get_method(args.method)
-        overrides = parse_options(method.config, args.option)
-        cfg = method.config(
-            **{
-                "epochs": epochs,
-                "seed": args.seed,
-                "batch_size": args.batch_size,
-                "workers": args.workers,
-                "address": args.address,
-                "threads": args.threads,
-                "progress": not args.no_progress,
-                **({"lr": args.lr} if args.lr else {}),
-                **overrides,
-            }
-        )
-    except (ArmImitationError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    torch.set_num_threads(args.threads)
-    folds = ml.make_folds(shapes, fold_ids)
-    t0, c0 = time.perf_counter(), cpu_seconds()
-    run = method.run(folds, cfg)
-    wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
+def method_config(args, method, epochs: int):
+    """The method's config from the options (ConfigError on a bad --option)."""
+    fields = {
+        "epochs": epochs,
+        "seed": args.seed,
+        "batch_size": args.batch_size,
+        "workers": args.workers,
+        "address": args.address,
+        "threads": args.threads,
+        "progress": not args.no_progress,
+    }
+    return method.config(**fields, **({"lr": args.lr} if args.lr else {}), **parse_options(method.config, args.option))
+
+
+def run_summary(args, argv, cfg, run, n_fits: int, wall: float, cpu: float) -> dict:
+    """summary.json: aggregates per set, configuration and timing."""
     for r in run.records:
         r["set"] = "multi" if r["shape"] in lasa.MULTI_SHAPES else "single"
     sets = {
@@ -213,38 +202,56 @@ def main(argv=None) -> int:
         if any(r["set"] == s for r in run.records)
     }
     words = ["python", "tools/lasa_m1_benchmark.py", *(sys.argv[1:] if argv is None else argv)]
-    summary = {
+    return {
         "method": args.method,
         "command": " ".join(words),
         "config": dataclasses.asdict(cfg),
         "threads": args.threads,
         "workers": args.workers,
-        "fits": len(folds),
+        "fits": n_fits,
         "wall_seconds": wall,
         "cpu_seconds": cpu,
-        "fits_per_minute": 60.0 * len(folds) / wall,
+        "fits_per_minute": 60.0 * n_fits / wall,
         "sets": sets,
         "train_seconds_definition": "training wall time of the fit's batch / number of fits in that batch "
-        "(batches run concurrently on `workers` processes; see wall_seconds)",
+        "(batches run concurrently on `workers` Ray workers; see wall_seconds)",
     }
-    out = args.out
-    atomic_write_json(out / "results.json", run.records)
-    if not args.no_plots:
-        from arm_imitation.paper.plots import nse_boxplots
 
-        atomic_write_bytes(
-            out / "boxplot_nse.png", nse_boxplots({args.method: run.records}, title=f"{len(folds)} fits")
-        )
-        plot_shapes = (
-            args.plot_shapes if args.plot_shapes is not None else shapes[:: max(1, math.ceil(len(shapes) / 6))][:6]
-        )
-        if plot_shapes:
-            png, dists = plot_rollouts(run, folds, plot_shapes, horizon=5.0)
-            atomic_write_bytes(out / "trajectories.png", png)
-            summary["rollouts"] = {"horizon": 5.0, "max_final_dist_mm": max(dists.values()), "per_panel": dists}
-    atomic_write_json(out / "summary.json", summary)
+
+def write_plots(args, run, folds, shapes: list[str], summary: dict) -> None:
+    """boxplot_nse.png and trajectories.png (adds the rollouts' final distances to ``summary``)."""
+    from arm_imitation.paper.plots import nse_boxplots
+
+    box = nse_boxplots({args.method: run.records}, title=f"{len(folds)} fits")
+    atomic_write_bytes(args.out / "boxplot_nse.png", box)
+    default = shapes[:: max(1, math.ceil(len(shapes) / 6))][:6]
+    plot_shapes = args.plot_shapes if args.plot_shapes is not None else default
+    if plot_shapes:
+        png, dists = plot_rollouts(run, folds, plot_shapes, horizon=5.0)
+        atomic_write_bytes(args.out / "trajectories.png", png)
+        summary["rollouts"] = {"horizon": 5.0, "max_final_dist_mm": max(dists.values()), "per_panel": dists}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        shapes, fold_ids, epochs = selection(args)
+        method = get_method(args.method)
+        cfg = method_config(args, method, epochs)
+    except (ArmImitationError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    folds = ml.make_folds(shapes, fold_ids)
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    run = method.run(folds, cfg)
+    summary = run_summary(args, argv, cfg, run, len(folds), time.perf_counter() - t0, cpu_seconds() - c0)
+    atomic_write_json(args.out / "results.json", run.records)
+    if not args.no_plots:
+        write_plots(args, run, folds, shapes, summary)
+    atomic_write_json(args.out / "summary.json", summary)
     text = summary_markdown(summary)
-    atomic_write_bytes(out / "summary.md", text.encode())
+    atomic_write_bytes(args.out / "summary.md", text.encode())
     print(text)
     return 0
 
