@@ -74,15 +74,8 @@ class TrainSettings:
         """The optimisation loop's settings."""
         from arm_imitation.koopman.fit import LoopConfig
 
-        return LoopConfig(
-            lr=self.lr,
-            max_iters=self.max_iters,
-            patience=self.patience,
-            min_delta=self.min_delta,
-            warmup=self.warmup,
-            stop_after=self.stop_after,
-            progress=self.progress,
-        )
+        names = ("lr", "max_iters", "patience", "min_delta", "warmup", "stop_after", "progress")
+        return LoopConfig(**{n: getattr(self, n) for n in names})
 
     def default_name(self, shape: str) -> str:
         tag = self.method if self.method == "bc" else f"{self.method}_{self.alpha}"
