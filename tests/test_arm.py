@@ -1,4 +1,4 @@
-"""ArmConfig -> MJCF via dm_control.mjcf: config applied, gravity variants, warnings surfaced."""
+"""ArmConfig -> MJCF: config applied, gravity variants, warnings surfaced."""
 
 import mujoco
 import numpy as np

@@ -1,10 +1,14 @@
 """The MuJoCo two-link arm's description: a validated :class:`ArmConfig` turned into MJCF XML.
 
 The MJCF files in ``models/two_link_arm/`` are the source of truth (menagerie style). ``build_xml``
-loads the scene of the chosen gravity variant with ``dm_control.mjcf`` (which resolves the
-``<include>``), rewrites link lengths, radii, masses, damping, joint ranges, torque limits and
-timestep from the config through named element lookups, and serialises the result; the returned
-string is exactly what gets compiled and attached to every recorded file.
+reads the scene of the chosen gravity variant with the standard library's XML parser, inlines its
+``<include>`` (MuJoCo's own rule: the included file's top-level elements take the include's place),
+rewrites link lengths, radii, masses, damping, joint ranges, torque limits and timestep from the
+config through named element lookups, and serialises the result; the returned string is exactly
+what gets compiled and attached to every recorded file. Numbers are written with ``repr`` (the
+shortest text that parses back to the same float64), so the compiled model carries the config's
+values bit for bit. (``mujoco.MjSpec`` edits the same tree faster still, but its XML writer keeps 6
+significant digits, so its text would not recompile to the same model: ``tools/bench_build_mjcf.py``.)
 
 Variants: ``"vertical"`` (scene.xml, gravity (0, -9.81, 0) in the arm plane, the default) and
 ``"table"`` (scene_table.xml, gravity (0, 0, -9.81) perpendicular to the arm plane).
@@ -12,15 +16,12 @@ Variants: ``"vertical"`` (scene.xml, gravity (0, -9.81, 0) in the arm plane, the
 
 from __future__ import annotations
 
-import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control probes a GL backend on import; stay headless
-from dm_control import mjcf
 
 from arm_imitation.errors import ConfigError, SimulationError
 from arm_imitation.task.kinematics import TwoLinkKinematics
@@ -124,29 +125,72 @@ class ArmConfig:
         }
 
 
-def build_mjcf(config: ArmConfig) -> mjcf.RootElement:
-    """The scene of ``config.variant`` as a dm_control MJCF tree with ``config`` applied."""
-    root = mjcf.from_path(str(MODEL_DIR / SCENE_FILES[config.variant]))
-    root.option.timestep = config.timestep
+def _numbers(*values: float) -> str:
+    """MJCF number list: each float64 as its shortest exact text (``repr``)."""
+    return " ".join(repr(float(v)) for v in values)
+
+
+def _inline_includes(root: ET.Element, folder: Path) -> None:
+    """Merge every top-level ``<include file=...>`` of ``root`` into it: each section of the included
+    file joins the scene's section of the same name (the scene's own entries first, then the
+    included ones; attributes of both), else is appended. MuJoCo compiles the result like the
+    include itself, with the element order (hence ids) of earlier recordings."""
+    for include in root.findall("./include"):
+        included = ET.parse(folder / include.get("file", "")).getroot()
+        _inline_includes(included, folder)
+        root.remove(include)
+        for section in included:
+            host = root.find(f"./{section.tag}")
+            if host is None:
+                root.append(section)
+                continue
+            for key, value in section.attrib.items():
+                host.attrib.setdefault(key, value)
+            host.extend(list(section))
+
+
+def _named(root: ET.Element, tag: str, name: str) -> ET.Element:
+    """The element ``<tag name=name>`` anywhere below ``root`` (``tag`` "*": any; ConfigError if absent)."""
+    found = root.find(f".//{tag}[@name='{name}']")
+    if found is None:
+        raise ConfigError(f"the arm's MJCF has no <{tag} name={name!r}> (model folder {MODEL_DIR})")
+    return found
+
+
+def build_tree(config: ArmConfig) -> ET.Element:
+    """The scene of ``config.variant`` as one XML tree (includes inlined) with ``config`` applied."""
+    root = ET.parse(MODEL_DIR / SCENE_FILES[config.variant]).getroot()
+    _inline_includes(root, MODEL_DIR)
+    _named_option(root).set("timestep", _numbers(config.timestep))
     for i, body_name in enumerate(LINK_BODIES):
-        length = config.link_lengths[i]
-        geom = root.find("geom", body_name)
-        geom.fromto = [0, 0, 0, length, 0, 0]
-        geom.size = [config.link_radii[i]]
-        geom.mass = config.masses[i]
-        joint = root.find("joint", JOINT_NAMES[i])
-        joint.damping = config.joint_damping[i]
-        joint.range = list(config.joint_ranges[i])
+        geom = _named(root, "geom", body_name)
+        geom.set("fromto", _numbers(0, 0, 0, config.link_lengths[i], 0, 0))
+        geom.set("size", _numbers(config.link_radii[i]))
+        geom.set("mass", _numbers(config.masses[i]))
+        joint = _named(root, "joint", JOINT_NAMES[i])
+        joint.set("damping", _numbers(config.joint_damping[i]))
+        joint.set("range", _numbers(*config.joint_ranges[i]))
         limit = config.torque_limits[i]
-        root.find("actuator", JOINT_NAMES[i]).ctrlrange = [-limit, limit]
-    root.find("body", "forearm").pos = [config.link_lengths[0], 0, 0]
-    root.find("site", EE_SITE).pos = [config.link_lengths[1], 0, 0]
+        actuator = root.find(f"./actuator/*[@name='{JOINT_NAMES[i]}']")
+        if actuator is None:
+            raise ConfigError(f"the arm's MJCF has no actuator {JOINT_NAMES[i]!r}")
+        actuator.set("ctrlrange", _numbers(-limit, limit))
+    _named(root, "body", "forearm").set("pos", _numbers(config.link_lengths[0], 0, 0))
+    _named(root, "site", EE_SITE).set("pos", _numbers(config.link_lengths[1], 0, 0))
     return root
+
+
+def _named_option(root: ET.Element) -> ET.Element:
+    """The top-level ``<option>`` (one after :func:`_inline_includes`)."""
+    option = root.find("./option")
+    if option is None:
+        raise ConfigError("the arm's MJCF has no <option> element")
+    return option
 
 
 def build_xml(config: ArmConfig) -> str:
     """The exact MJCF XML string for ``config`` (compiled as-is and attached to recordings)."""
-    return build_mjcf(config).to_xml_string()
+    return ET.tostring(build_tree(config), encoding="unicode")
 
 
 def check_warnings(data: mujoco.MjData, context: str) -> None:
