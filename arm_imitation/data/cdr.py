@@ -96,10 +96,10 @@ class FixedLayout:
         return tuple(n for n, _, _ in self._fields if n not in self._consts)
 
     def encode(self, **columns: np.ndarray) -> list[bytes]:
-        """T messages from one array per variable (leading axis T)."""
+        """T messages from one array per variable (leading axis T); one message if there are none."""
         if set(columns) != set(self.variables):
             raise ValueError(f"encode needs exactly the variables {list(self.variables)}, got {sorted(columns)}")
-        n = {len(np.asarray(c)) for c in columns.values()}
+        n = {len(np.asarray(c)) for c in columns.values()} or {1}
         if len(n) != 1:
             raise ValueError(f"all columns need the same leading length, got {sorted(n)}")
         arr = np.zeros(n.pop(), dtype=self.dtype)

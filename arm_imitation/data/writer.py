@@ -22,9 +22,17 @@ File layout (written in this order, so a truncated file still carries its contex
   /ee/reference  geometry_msgs/msg/PointStamped  reference end effector (x, y, 0) m, frame world
   ============== =============================== ==============================================
 
+* and the viewer topics (:mod:`arm_imitation.data.viewer_topics`), derived from the above and not
+  read back: ``/robot_description`` (std_msgs/msg/String, the arm's URDF) and ``/tf_static``
+  (tf2_msgs/msg/TFMessage) once at t = 0; per step ``/tf`` (the link frames),
+  ``/ee/measured/pose`` and ``/ee/reference/pose`` (geometry_msgs/msg/PoseStamped).
+
+Every channel carries ``offered_qos_profiles`` metadata (:func:`~arm_imitation.data.schema.qos_profile`).
+
 Schemas are the standard ``ros2msg`` definitions (:mod:`arm_imitation.data.schema`), so ROS 2
-tools, Foxglove and Rerun (``rerun mcap convert demo_0.mcap -o demo_0.rrd``; add
-``--timeline-type duration`` since stamps count from the episode start) open the files as they are.
+tools, Foxglove and Rerun (``rerun mcap convert demo_0.mcap -o demo_0.rrd --timeline-type duration``)
+open the files as they are and draw the arm. Stamps are simulated time since the episode start (as a
+simulator's ``/clock`` counts it), hence the duration timeline.
 Payloads are encoded by :mod:`arm_imitation.data.cdr`, byte-identical to ``mcap_ros2``'s encoder.
 
 Integrity: chunk CRCs, the data-section CRC and the summary CRC are all written and checked by
@@ -75,12 +83,15 @@ from arm_imitation.data.schema import (  # noqa: F401  (re-exported API)
     TOPIC_JOINT_STATES,
     TOPIC_SCHEMAS,
     TOPICS,
+    VIEWER_TOPICS,
     WORLD_FRAME,
     joint_state_layout,
     point_stamped_layout,
+    qos_profile,
     schema_text,
     stamp_ns,
 )
+from arm_imitation.data.viewer_topics import viewer_messages
 from arm_imitation.errors import ConfigError, McapReadError  # noqa: F401  (McapReadError re-exported)
 
 _MCAP_VERSION = importlib.metadata.version("mcap")
@@ -133,15 +144,24 @@ def _write_stream(stream: BinaryIO, record: DemoRecord, chunk_size: int) -> None
     )
     writer.add_metadata(METADATA_NAME, {k: canonical_json(v) for k, v in record.metadata.items()})
     writer.add_metadata(FILE_INFO_NAME, _file_info(record))
+    once, per_step = viewer_messages(record)
+    topics = {**TOPIC_SCHEMAS, **{t: n for t, n in VIEWER_TOPICS.items() if t in once or t in per_step}}
     schema_ids = {
         name: writer.register_schema(name, SCHEMA_ENCODING, schema_text(name).encode())
-        for name in dict.fromkeys(TOPIC_SCHEMAS.values())
+        for name in dict.fromkeys(topics.values())
     }
-    channels = {t: writer.register_channel(t, MESSAGE_ENCODING, schema_ids[n]) for t, n in TOPIC_SCHEMAS.items()}
-    payloads = encode_topics(record)
+    channels = {
+        t: writer.register_channel(
+            t, MESSAGE_ENCODING, schema_ids[n], metadata={"offered_qos_profiles": qos_profile(t)}
+        )
+        for t, n in topics.items()
+    }
+    for topic, data in once.items():
+        writer.add_message(channels[topic], log_time=0, data=data, publish_time=0, sequence=0)
+    payloads = {**encode_topics(record), **per_step}
     for k, ns in enumerate(stamp_ns(record.t).tolist()):
-        for topic, channel in channels.items():
-            writer.add_message(channel, log_time=ns, data=payloads[topic][k], publish_time=ns, sequence=k)
+        for topic, messages in payloads.items():
+            writer.add_message(channels[topic], log_time=ns, data=messages[k], publish_time=ns, sequence=k)
     writer.finish()
 
 
