@@ -19,6 +19,11 @@ def _umask() -> int:
     return mask
 
 
+def file_mode() -> int:
+    """Mode of a new file under the current umask (what ``open`` would give: 0o666 & ~umask)."""
+    return 0o666 & ~_umask()
+
+
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """Call ``write(stream)`` on a temp file next to ``path``, fsync, then ``os.replace`` it onto ``path``.
 
@@ -28,7 +33,7 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
+        os.fchmod(fd, file_mode())  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") as stream:
             write(stream)
             stream.flush()

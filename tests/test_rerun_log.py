@@ -201,9 +201,9 @@ def test_two_policies_share_one_recording(tmp_path):
         assert f"/scores/{label}" in ents
         assert all(f"{rollout_root(label, n)}/torque" in ents for n in first.info.names)
     reader = RrdReader(path)
-    assert len(reader.blueprints()) == 2  # re-sent (and re-activated) at each on_start
+    assert len(reader.blueprints()) == 1  # one blueprint, sent at close with every rollout
     wanted = {f"{rollout_root(lbl, first.info.names[0])}/torque" for lbl in ("bc", "m2-coupling")}
-    assert any(wanted <= set(blueprint_queries(reader, bp)) for bp in reader.blueprints())
+    assert wanted <= set(blueprint_queries(reader, reader.blueprints()[0]))
 
 
 def test_welded_base_gets_one_static_transform(batch, recording):

@@ -7,8 +7,11 @@ fallback test, which checks that exactly that returns fast and still writes the 
 
 from __future__ import annotations
 
+import os
 import signal
+import stat
 import subprocess
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -30,7 +33,8 @@ RERUN_EXE = str(Path(rerun_cli.__file__).parent / "rerun")
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"mode": "stream"}, r"\['save', 'connect', 'serve'\]"),
+        ({"mode": "stream"}, r"\['save', 'spawn', 'connect', 'serve'\]"),
+        ({"spawn_timeout": 0}, "spawn_timeout"),
         ({"path": "out.mcap"}, "must end in '.rrd'"),
         ({"mode": "connect", "url": "http://localhost:9876"}, "rerun\\+http"),
         ({"mode": "connect", "url": "rerun+http://localhost:9876/other"}, "/proxy"),
@@ -57,6 +61,32 @@ def test_connect_to_missing_viewer_warns_and_saves_fast(tmp_path):
     obs.close()
     assert time.perf_counter() - start < 1.0
     assert f"{rollout_root('pd', small.info.names[0])}/torque" in read_rrd(path)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display check is the Linux one")
+def test_spawn_without_a_display_warns_and_saves_fast(tmp_path, monkeypatch):
+    """No viewer is started here: without a display the viewer option falls back to the file."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path, small, start = tmp_path / "spawned.rrd", simulate_batch(10), time.perf_counter()
+    with pytest.warns(ViewerUnavailableWarning, match="no desktop display"):
+        obs = RerunObserver(RerunConfig(mode="spawn", serve_port=free_port(), path=path))
+    assert obs.viewer_url is None
+    drive(obs, small)
+    obs.close()
+    assert time.perf_counter() - start < 1.0
+    assert f"{rollout_root('pd', small.info.names[0])}/torque" in read_rrd(path)
+
+
+def test_recording_gets_the_mode_of_every_other_output(tmp_path):
+    old = os.umask(0o022)
+    try:
+        with RerunObserver(RerunConfig(path=tmp_path / "mode.rrd")) as obs:
+            drive(obs, simulate_batch(5))
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "mode.rrd").stat().st_mode) == 0o644
+    assert not list(tmp_path.glob(".*.part"))
 
 
 def test_serve_mode_hands_the_whole_recording_to_a_late_viewer(tmp_path):

@@ -10,7 +10,9 @@ Logging is cheap: ``on_step`` only copies the batch arrays; every ``chunk_steps`
 steps go out as one ``send_columns`` call per entity (Arrow columns built directly from numpy, see
 :mod:`arm_imitation.viz.columns`) on the ``step`` (sequence) and ``sim_time`` (duration) timelines.
 Bodies welded to the world get one static transform; static geometry is converted once per batch.
-Entity layout and blueprint: :mod:`arm_imitation.viz.layout`.
+The blueprint goes out once, at ``close``, with every rollout logged (one blueprint per recording;
+a viewer watching live shows Rerun's own layout until then). Entity layout and blueprint:
+:mod:`arm_imitation.viz.layout`.
 """
 
 from __future__ import annotations
@@ -109,7 +111,7 @@ class RerunObserver:
 
     # ---------------------------------------------------------------- protocol
     def on_start(self, info: RolloutBatchInfo) -> None:
-        """Validate ``info``, log static geometry/demo/goal/series styles and (re)send the blueprint."""
+        """Validate ``info``, log static geometry, demo, goal and the view's up axis."""
         self._require_open()
         geometry, roots = self._validate_info(info)
         if self._batch is not None:
@@ -128,7 +130,6 @@ class RerunObserver:
         self._roots += roots
         if info.policy_label not in self._labels:
             self._labels.append(info.policy_label)
-        self._rec.send_blueprint(build_blueprint(self._roots, self._labels))
 
     def on_step(self, step: RolloutStep) -> None:
         """Buffer one control step of all B rollouts (arrays copied; every ``log_every``-th step only);
@@ -177,10 +178,13 @@ class RerunObserver:
             pass
 
     def close(self) -> Path:
-        """Finish any open batch, drain sinks, close the .rrd and rename it into place. Idempotent."""
+        """Finish any open batch, send the blueprint (once, with every rollout), drain the sinks, close
+        the .rrd and rename it into place. Idempotent."""
         if self._batch is not None and not self.closed:
             warnings.warn("close() before on_end: flushing the open batch without scores", RuntimeWarning, stacklevel=2)
             self._finish_batch()
+        if self._roots and not self.closed:
+            self._rec.send_blueprint(build_blueprint(self._roots, self._labels))
         self._finalizer()
         return self.path
 

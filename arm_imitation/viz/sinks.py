@@ -1,17 +1,22 @@
-"""Where a Rerun recording goes: an .rrd file, a running viewer (gRPC client) or a served gRPC proxy.
+"""Where a Rerun recording goes: an .rrd file, a viewer started for it, a running viewer (gRPC
+client) or a served gRPC proxy.
 
 A missing viewer must neither hang the run nor lose it. So the .rrd file is ALWAYS written (to a
-temp file next to the target, renamed atomically when the recording closes), a viewer URL is probed
-with a short TCP connect before the gRPC sink is attached (Rerun's own client would otherwise retry
-for seconds and drop the data), and any failure to reach/serve a viewer degrades to file-only with a
-:class:`ViewerUnavailableWarning`.
+temp file next to the target, with the usual file mode, renamed atomically when the recording
+closes), a viewer URL is probed with a short TCP connect before the gRPC sink is attached (Rerun's
+own client would otherwise retry for seconds and drop the data), a viewer is only started where a
+desktop display exists, and any failure to start, reach or serve a viewer degrades to file-only with
+a :class:`ViewerUnavailableWarning`.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import socket
+import sys
 import tempfile
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,9 +24,10 @@ from urllib.parse import urlsplit
 
 import rerun as rr
 
+from arm_imitation.atomic import file_mode
 from arm_imitation.errors import ConfigError
 
-MODES = ("save", "connect", "serve")
+MODES = ("save", "spawn", "connect", "serve")
 URL_SCHEMES = {"rerun": 9876, "rerun+http": 9876, "rerun+https": 443}
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 
@@ -59,13 +65,15 @@ class RerunConfig:
     """Where and how the rollout recording is written/streamed.
 
     Attributes:
-        mode: "save" (.rrd only), "connect" (stream to a running viewer at ``url`` + .rrd) or
-            "serve" (host a gRPC proxy on ``serve_port`` that viewers connect to + .rrd).
+        mode: "save" (.rrd only), "spawn" (start a desktop viewer on ``serve_port`` and stream to
+            it + .rrd), "connect" (stream to a running viewer at ``url`` + .rrd) or "serve" (host a
+            gRPC proxy on ``serve_port`` that viewers connect to + .rrd).
         path: the .rrd file, always written (the fallback when no viewer is reachable).
         url: viewer gRPC URL for "connect".
         serve_port: TCP port of the gRPC proxy for "serve"; ``web_port``: also host the web viewer there.
         application_id / recording_id: Rerun store identity (recording_id None -> random UUID).
         probe_timeout: seconds for the TCP probe of ``url``.
+        spawn_timeout: seconds a started viewer has to listen before the recording goes on without it.
         chunk_steps: control steps buffered before one ``send_columns`` per entity and rollout.
         log_every: log every n-th control step only (smaller files for big batches; 1 = all).
         flush_every_s: with a viewer attached, also send the buffer after this many wall seconds.
@@ -80,6 +88,7 @@ class RerunConfig:
     application_id: str = "arm_imitation"
     recording_id: str | None = None
     probe_timeout: float = 0.25
+    spawn_timeout: float = 5.0
     chunk_steps: int = 500
     log_every: int = 1
     flush_every_s: float = 1.0
@@ -102,7 +111,7 @@ class RerunConfig:
         for name in ("chunk_steps", "log_every"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ConfigError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
-        for name in ("probe_timeout", "flush_every_s", "flush_timeout"):
+        for name in ("probe_timeout", "spawn_timeout", "flush_every_s", "flush_timeout"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value > 0):
                 raise ConfigError(f"{name} must be a number > 0 (seconds), got {value!r}")
@@ -112,12 +121,59 @@ def temp_rrd(path: Path) -> Path:
     """A fresh temp file in ``path``'s directory (created, so the name is ours) for an atomic write."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".rrd.part", dir=path.parent)
-    os.close(fd)
+    try:
+        os.fchmod(fd, file_mode())  # mkstemp makes 0600; the recording gets every output's mode
+    finally:
+        os.close(fd)
     return Path(tmp)
+
+
+def viewer_executable() -> str | None:
+    """The ``rerun`` viewer beside this interpreter (the venv's), else on PATH, else None."""
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.is_file() else shutil.which("rerun")
+
+
+def desktop_missing() -> str | None:
+    """Why no desktop viewer can start here (no display on Linux, no ``rerun`` executable), or None."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "no desktop display (DISPLAY / WAYLAND_DISPLAY unset)"
+    if viewer_executable() is None:
+        return "no rerun executable"
+    return None
+
+
+def _spawned_sink(config: RerunConfig):
+    """Start a desktop viewer on ``serve_port`` and the gRPC sink to it, or (None, None) with a warning."""
+    url = f"rerun+http://127.0.0.1:{config.serve_port}/proxy"
+    why = desktop_missing()
+    if why is None:
+        try:
+            rr.spawn(port=config.serve_port, connect=False, executable_path=viewer_executable())
+        except Exception as exc:  # noqa: BLE001 - any failure to start means: file only
+            why = f"the viewer did not start ({exc})"
+    if why is None:
+        deadline = time.monotonic() + config.spawn_timeout
+        while not port_listening("127.0.0.1", config.serve_port, config.probe_timeout):
+            if time.monotonic() > deadline:
+                why = f"the viewer did not listen on port {config.serve_port} within {config.spawn_timeout} s"
+                break
+            time.sleep(0.1)
+    if why is not None:
+        warnings.warn(
+            f"cannot open a Rerun viewer: {why}; saving to {config.path} only "
+            f"(open it later with `rerun {config.path}`)",
+            ViewerUnavailableWarning,
+            stacklevel=5,
+        )
+        return None, None
+    return rr.GrpcSink(url), url
 
 
 def _viewer_sink(config: RerunConfig):
     """The gRPC sink for ``config.mode`` and its viewer URL, or (None, None) with a warning."""
+    if config.mode == "spawn":
+        return _spawned_sink(config)
     if config.mode == "connect":
         host, port = parse_grpc_url(config.url)
         if port_listening(host, port, config.probe_timeout):
