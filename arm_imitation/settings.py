@@ -2,13 +2,17 @@
 
 A settings class declares its fields with :func:`option`; :func:`check_choices` validates every
 field that lists choices, and :func:`settings_from_dict` builds an instance from a plain dict (a
-JSON/TOML file) with typed errors for unknown keys and wrong types. The command line is generated
-from the same fields (``arm_imitation.cli.options``), so no default or help text is written twice.
+JSON/TOML file, :func:`read_settings_file`; a field that is itself a settings class takes a nested
+table) with typed errors for unknown keys and wrong types; :func:`settings_to_dict` writes one back.
+The command line is generated from the same fields (``arm_imitation.cli.options``), so no default
+or help text is written twice.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import tomllib
 import types
 import typing
 from collections.abc import Sequence
@@ -55,6 +59,8 @@ def check_choices(obj: Any) -> None:
 def _coerce(name: str, hint: Any, value: Any) -> Any:
     """``value`` converted to the field type ``hint`` (ConfigError on a mismatch)."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if dataclasses.is_dataclass(hint):
+        return value if isinstance(value, hint) else settings_from_dict(hint, value)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -129,6 +135,25 @@ def settings_to_dict(obj: Any) -> dict:
             return str(v)
         if isinstance(v, tuple):
             return [plain(x) for x in v]
+        if dataclasses.is_dataclass(v):
+            return settings_to_dict(v)
         return v
 
     return {f.name: plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+
+
+def read_settings_file(path: str | Path) -> dict:
+    """The table of a ``.json`` or ``.toml`` settings file (ConfigError naming the file and the problem)."""
+    path = Path(path)
+    if path.suffix not in (".json", ".toml"):
+        raise ConfigError(f"settings file {str(path)!r} must end in .json or .toml")
+    try:
+        text = path.read_text(encoding="utf-8")
+        values = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except FileNotFoundError:
+        raise ConfigError(f"settings file {str(path)!r} not found") from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"settings file {str(path)!r} does not parse: {exc}") from None
+    if not isinstance(values, dict):
+        raise ConfigError(f"settings file {str(path)!r} must hold a table of settings, got {type(values).__name__}")
+    return values

@@ -12,7 +12,7 @@ import pytest
 from rerun_fixtures import read_rrd, temporal
 from rollout_fixtures import bc_run, demo_dir, m2_run
 
-from arm_imitation.cli.rollout_policy import build_parser, main, scenario_list
+from arm_imitation.cli.rollout_policy import build_parser, eval_config, main, scenario_list
 
 REQUIRED = {
     "nse_state",
@@ -108,8 +108,39 @@ def test_cli_errors_and_options(tmp_path, capsys):
 def test_parser_and_scenario_selection():
     args = build_parser().parse_args(["r", "--out", "o", "--scenario", "pushes", "--scenario", "nominal"])
     assert scenario_list(args.scenario) == ("nominal", "pushes")
-    assert scenario_list(None) == scenario_list(["all"]) == ("nominal", "perturbed", "pushes", "mismatch")
-    assert args.n_perturbed == 20 and args.rrd is None and not args.no_rrd
+    assert scenario_list(None) is None and scenario_list(["all"]) == ("nominal", "perturbed", "pushes", "mismatch")
+    assert eval_config(args).scenario.n_perturbed == 20 and args.rrd is None and not args.no_rrd
+    assert eval_config(args).scenarios == ("nominal", "pushes")
     with pytest.raises(SystemExit):
         build_parser().parse_args(["r", "--out", "o", "--rrd", "x.rrd", "--no-rrd"])
     assert Path(build_parser().parse_args(["r", "--out", "o", "--connect"]).connect).name == "proxy"
+
+
+def test_an_earlier_evaluation_is_kept_and_settings_json_reproduces_it(tmp_path, capsys):
+    out, small = tmp_path / "eval", ["--n-perturbed", "1", "--n-pushes", "1", "--extra-time", "0.2", "--threads", "1"]
+    base = [str(m2_run()), "--demos", str(demo_dir()), "--no-rrd"]
+    assert main([*base, "--out", str(out), *small, "--scenario", "nominal", "--scenario", "pushes"]) == 0
+    first = (out / "metrics.json").read_bytes()
+    assert main([*base, "--out", str(out)]) == 2  # refused: nothing replaced
+    assert "--overwrite" in capsys.readouterr().err and (out / "metrics.json").read_bytes() == first
+    for name in ("trajectories.png", "scores.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["scenarios"] == ["nominal", "pushes"] and settings["scenario"]["n_pushes"] == 1
+    again = tmp_path / "again"
+    assert main([*base, "--out", str(again), "--config", str(out / "settings.json"), "--no-figures"]) == 0
+    a, b = (json.loads((d / "metrics.json").read_text())["scenarios"] for d in (out, again))
+    timing = {"wall_time_s", "batch_wall_time_s"}
+    assert [{k: v for k, v in r.items() if k not in timing} for s in a for r in a[s]] == [
+        {k: v for k, v in r.items() if k not in timing} for s in b for r in b[s]
+    ]
+    assert not (again / "scores.png").exists()
+    (tmp_path / "eval.toml").write_text(
+        'scenarios = ["nominal"]\n[scenario]\nextra_time = 0.1\n[criteria]\ntol_mm = 7.5\n'
+    )
+    assert main([*base, "--out", str(out), "--overwrite", "--config", str(tmp_path / "eval.toml")]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["scenarios"]) == ["nominal"] and metrics["config"]["criteria"]["tol_mm"] == 7.5
+    (tmp_path / "typo.toml").write_text("[scenario]\nn_pushez = 3\n")
+    assert main([*base, "--out", str(tmp_path / "t"), "--config", str(tmp_path / "typo.toml")]) == 2
+    assert "n_pushez" in capsys.readouterr().err

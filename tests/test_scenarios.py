@@ -13,6 +13,7 @@ from arm_imitation.eval.scenarios import (
     ScenarioConfig,
     build_batch,
     demo_case,
+    describe,
     mismatch_models,
     perturbed_starts,
     push_schedule,
@@ -55,7 +56,7 @@ def test_push_schedule_documented(plant_case):
         assert p.body == ("upper_arm", "forearm")[i % 2]
         assert np.linalg.norm(p.force) == pytest.approx(5.0) and p.force[2] == 0.0
         assert lo <= p.start_step <= hi and p.n_steps == 2
-    assert cfg.describe(0.05)["push_impulse_Ns"] == pytest.approx(0.5)
+    assert describe(cfg, 0.05)["push_impulse_Ns"] == pytest.approx(0.5)
     assert push_schedule(case, cfg) == pushes
 
 

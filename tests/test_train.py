@@ -130,3 +130,25 @@ def test_unknown_choice_lists_valid_ones(capsys):
     assert main(["--demos", "d", "--alpha", "cubic"]) == 2
     err = capsys.readouterr().err
     assert "invalid choice: 'cubic'" in err and "'coupling'" in err and "'linear'" in err
+
+
+def test_config_file_then_options_and_settings_json_reproduces_the_run(tmp_path, capsys):
+    """--config (TOML) < options given; the run's settings.json trains the same bytes again."""
+    from safetensors.numpy import load_file
+
+    (tmp_path / "run.toml").write_text(f'demo_dir = "{tiny_demos() / SHAPE}"\nn_z = 6\nmax_iters = 9\nlr = 0.5\n')
+    first = tmp_path / "first"
+    argv = ["--config", str(tmp_path / "run.toml"), "--lr", "0.003", "--no-progress", "--out", str(first)]
+    assert main(argv) == 0
+    settings = json.loads((first / "settings.json").read_text())
+    assert (settings["n_z"], settings["max_iters"], settings["lr"]) == (6, 9, 0.003)  # the option beat the file
+    assert (first / "loss.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = tmp_path / "again"
+    assert main(["--config", str(first / "settings.json"), "--out", str(again)]) == 0
+    a, b = load_file(first / "policy.safetensors"), load_file(again / "policy.safetensors")
+    assert a.keys() == b.keys() and all(a[k].tobytes() == b[k].tobytes() for k in a)
+    (tmp_path / "bad.toml").write_text("n_zz = 6\n")
+    assert main(["--config", str(tmp_path / "bad.toml"), "--demos", str(tiny_demos() / SHAPE)]) == 2
+    assert "unknown settings ['n_zz']" in capsys.readouterr().err
+    assert main(["--config", str(tmp_path / "run.yaml")]) == 2
+    assert ".json or .toml" in capsys.readouterr().err

@@ -1,9 +1,11 @@
 """`record-demos`: track LASA shapes with the MuJoCo arm's computed-torque expert, write MCAP files.
 
 Output: ``<out>/<Shape>/demo_<k>.mcap`` (clean) and ``demo_<k>_<tag><j>.mcap`` (excitation episodes,
-see :mod:`arm_imitation.data.augment`). Every demo and start is checked for reachability before any
-simulation, so a bad mapping writes nothing. Exit codes: 0 ok, 1 simulation/saturation failure,
-2 bad input (unknown shape, unreachable mapping, invalid option).
+see :mod:`arm_imitation.data.augment`); with ``--rrd PATH`` also a Rerun recording of the clean
+demos (the arm, the reference and the measured end-effector paths, torques and joints; ``--view``
+opens it in a desktop viewer where one can start). Every demo and start is checked for
+reachability before any simulation, so a bad mapping writes nothing. Exit codes: 0 ok,
+1 simulation/saturation failure, 2 bad input (unknown shape, unreachable mapping, invalid option).
 """
 
 from __future__ import annotations
@@ -14,18 +16,12 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from arm_imitation.atomic import atomic_write_json
 from arm_imitation.cli.common import run_command
+from arm_imitation.cli.options import HelpFormatter
 from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
-from arm_imitation.data.recorder import RecordConfig
-from arm_imitation.data.recording import record, remove_stale
-from arm_imitation.data.summary import format_table, summarize, worst_clean
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
-from arm_imitation.sim.arm import VARIANTS, ArmConfig
-from arm_imitation.sim.expert import ExpertConfig
+from arm_imitation.sim.arm import VARIANTS
 from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
-from arm_imitation.task.reference import ReferenceConfig
-from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,12 +29,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="record-demos",
         description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--shape", action="append", metavar="NAME", help="LASA shape (repeatable)")
     which.add_argument("--all", action="store_true", help=f"all {len(SHAPES)} shapes")
-    p.add_argument("--demo", action="append", type=int, metavar="K", help="demo index 0..6 (repeatable; default all)")
+    p.add_argument("--demo", action="append", type=int, metavar="K", help="demo index 0..6 (repeatable; default: all)")
     p.add_argument("--out", type=Path, default=Path("demos"), help="output folder")
     p.add_argument(
         "--variant",
@@ -73,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="record on an existing Ray cluster (host:port; default RAY_ADDRESS)")
     p.add_argument("--summary-json", type=Path, metavar="PATH", help="also write the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    view = p.add_argument_group("viewing")
+    view.add_argument("--rrd", type=Path, metavar="PATH", help="also write the clean demos as a Rerun recording")
+    view.add_argument("--view", action="store_true", help="with --rrd: also open a desktop Rerun viewer")
     return p
 
 
@@ -84,8 +83,14 @@ def _augment_kinds(text: str) -> tuple[str, ...]:
     return tuple(k.strip() for k in text.split(",") if k.strip())
 
 
-def config_from_args(args: argparse.Namespace) -> RecordConfig:
-    """Validated configuration from parsed options (raises ConfigError)."""
+def config_from_args(args: argparse.Namespace):
+    """Validated RecordConfig from parsed options (raises ConfigError)."""
+    from arm_imitation.data.recorder import RecordConfig
+    from arm_imitation.sim.arm import ArmConfig
+    from arm_imitation.sim.expert import ExpertConfig
+    from arm_imitation.task.reference import ReferenceConfig
+    from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
+
     augment = AugmentConfig.only(
         _augment_kinds(args.augment),
         n_noise=args.n_noise,
@@ -122,10 +127,16 @@ def _selection(args: argparse.Namespace) -> tuple[list[str], list[int]]:
         raise ConfigError(f"demo indices must be in 0..{N_DEMOS - 1}, got {bad}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    if args.view and args.rrd is None:
+        raise ConfigError("--view needs --rrd PATH (the recording it shows)")
     return shapes, demos
 
 
 def _record(args: argparse.Namespace) -> int:
+    from arm_imitation.atomic import atomic_write_json
+    from arm_imitation.data.recording import record, remove_stale
+    from arm_imitation.data.summary import format_table, summarize, worst_clean
+
     cfg = config_from_args(args)
     shapes, demos = _selection(args)
     start = time.perf_counter()
@@ -148,7 +159,21 @@ def _record(args: argparse.Namespace) -> int:
             "argv": sys.argv[1:],
         }
         atomic_write_json(args.summary_json, summary)
+    if args.rrd is not None:
+        print(
+            f"recording {_write_rrd(args, [r.file for r in rows if r.tag == 'clean'])} (open with `rerun {args.rrd}`)"
+        )
     return 0
+
+
+def _write_rrd(args: argparse.Namespace, files: list[str]) -> Path:
+    """The clean demos just written, read back, as one Rerun recording at --rrd."""
+    from arm_imitation.data.reader import read_demo
+    from arm_imitation.viz.demos import log_demos
+    from arm_imitation.viz.sinks import RerunConfig
+
+    config = RerunConfig(mode="spawn" if args.view else "save", path=args.rrd, application_id="arm_imitation_demos")
+    return log_demos((read_demo(f) for f in files), config)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,8 +5,12 @@ For each RUN_DIR (from train-policy) the held-out demos recorded in its config.j
 and the scenarios (nominal, perturbed, pushes, mismatch; see arm_imitation.eval.scenarios) run in one
 lock-step batch per held-out demo. Writes --out/metrics.json
 ``{"scenarios": {name: [records]}, "aggregate": {name: {label: stats}}, "plant_check": {run: ...}}``,
---out/comparison.json when several policy labels are given, and an .rrd (default --out/rollouts.rrd).
-Exit codes: 0 done, 2 bad input (missing run/demos, mismatched checkpoint), 1 I/O failure.
+--out/comparison.json when several policy labels are given, --out/settings.json (every evaluation
+setting: ``--config`` it to evaluate again), --out/trajectories.png (end-effector paths per policy and
+scenario) and --out/scores.png (nse_task per scenario), and an .rrd (default --out/rollouts.rrd). An
+--out that already holds metrics.json (or the .rrd) is refused unless --overwrite.
+Exit codes: 0 done, 2 bad input (missing run/demos, mismatched checkpoint, earlier evaluation in
+--out), 1 I/O failure.
 """
 
 from __future__ import annotations
@@ -19,17 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation.cli.common import run_command
+from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
 from arm_imitation.errors import CheckpointError, ConfigError
-from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
+from arm_imitation.eval.config import SCENARIOS, EvalConfig, ScenarioConfig
 from arm_imitation.eval.scoring import Criteria
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """All options of `rollout-policy` (cli.py only delegates to :func:`main`)."""
+    """All options of `rollout-policy` (scenario, score and run options come from the settings classes)."""
     p = argparse.ArgumentParser(
-        prog="rollout-policy",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog="rollout-policy", description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
     )
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="train-policy run directories")
     p.add_argument(
@@ -38,60 +41,91 @@ def build_parser() -> argparse.ArgumentParser:
         help="demo folder: DIR/<Shape> or DIR holding <Shape>/ "
         "(default: the run's config.json data.demo_dir, else demos/)",
     )
+    p.add_argument("--out", type=Path, required=True, help="output folder (metrics, comparison, settings, figures)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in --out")
+    p.add_argument("--config", type=Path, metavar="FILE", help=CONFIG_HELP)
     p.add_argument(
         "--scenario",
         action="append",
         choices=SCENARIOS + ("all",),
         metavar="NAME",
-        help=f"repeatable; one of {list(SCENARIOS) + ['all']} (default all)",
+        help=f"repeatable, accumulates; one of {list(SCENARIOS) + ['all']} (default: all)",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder for metrics.json / comparison.json")
-    d = ScenarioConfig()
-    p.add_argument("--n-perturbed", type=int, default=d.n_perturbed, help="perturbed starts per held-out demo")
-    p.add_argument("--perturb-radius", type=float, default=d.perturb_radius, help="m, end-effector start offset")
-    p.add_argument("--n-pushes", type=int, default=d.n_pushes, help="push rollouts per held-out demo")
-    p.add_argument("--push-force", type=float, default=d.push_force, help="N, on a link's centre of mass")
-    p.add_argument("--push-steps", type=int, default=d.push_steps, help="control periods a push lasts")
-    p.add_argument("--extra-time", type=float, default=d.extra_time, help="s simulated past the demo's end")
-    p.add_argument("--seed", type=int, default=0, help="seed of the scenario draws")
-    p.add_argument("--threads", type=int, default=0, help="MuJoCo batch threads (0: all CPUs)")
+    add_settings(p.add_argument_group("scenarios"), ScenarioConfig)
+    add_settings(p.add_argument_group("scores"), Criteria)
+    add_settings(p, EvalConfig)
     rrd = p.add_mutually_exclusive_group()
-    rrd.add_argument("--rrd", type=Path, metavar="PATH", help="Rerun recording (default OUT/rollouts.rrd)")
+    rrd.add_argument("--rrd", type=Path, metavar="PATH", help="Rerun recording (default: OUT/rollouts.rrd)")
     rrd.add_argument("--no-rrd", action="store_true", help="write no Rerun recording")
     view = p.add_mutually_exclusive_group()
+    view.add_argument("--view", action="store_true", help="also open a desktop Rerun viewer (else: the file only)")
     view.add_argument(
         "--connect",
         metavar="URL",
         nargs="?",
         const="rerun+http://127.0.0.1:9876/proxy",
-        help="also stream to a running viewer (falls back to the file with a warning)",
+        help="also stream to a running viewer at URL (default URL rerun+http://127.0.0.1:9876/proxy; "
+        "falls back to the file with a warning)",
     )
     view.add_argument("--serve", action="store_true", help="also serve the recording over gRPC for viewers")
+    p.add_argument("--no-figures", action="store_true", help="write no trajectories.png / scores.png")
     return p
 
 
-def scenario_list(chosen: list[str] | None) -> tuple[str, ...]:
-    """Selected scenarios in canonical order ('all' or nothing: every scenario)."""
-    if not chosen or "all" in chosen:
+def scenario_list(chosen: list[str] | None) -> tuple[str, ...] | None:
+    """Selected scenarios in canonical order ('all': every scenario; nothing: None, not chosen)."""
+    if not chosen:
+        return None
+    if "all" in chosen:
         return SCENARIOS
     return tuple(s for s in SCENARIOS if s in chosen)
+
+
+def eval_config(args: argparse.Namespace) -> EvalConfig:
+    """EvalConfig of the defaults, the --config file and the options given, in that order."""
+    file = config_file(args)
+    top = {k: v for k, v in file.items() if k not in ("scenario", "criteria")}
+    scenarios = scenario_list(args.scenario)
+    if scenarios is not None:
+        top["scenarios"] = scenarios
+    return merged_settings(
+        EvalConfig,
+        args,
+        top,
+        scenario=merged_settings(ScenarioConfig, args, file.get("scenario")),
+        criteria=merged_settings(Criteria, args, file.get("criteria")),
+    )
 
 
 def _observer(args: argparse.Namespace):
     """The Rerun observer asked for, or None (--no-rrd)."""
     if args.no_rrd:
-        if args.connect or args.serve:
-            raise ConfigError("--connect/--serve need a recording; drop --no-rrd")
+        if args.connect or args.serve or args.view:
+            raise ConfigError("--view/--connect/--serve need a recording; drop --no-rrd")
         return None
     try:
         from arm_imitation.viz.observer import RerunConfig, RerunObserver
     except ImportError as exc:  # the viewer integration is optional: never lose the run over it
         print(f"rollout-policy: warning: no Rerun recording ({exc}); metrics are still written", file=sys.stderr)
         return None
-    path = args.rrd or args.out / "rollouts.rrd"
-    mode = "connect" if args.connect else "serve" if args.serve else "save"
+    mode = "spawn" if args.view else "connect" if args.connect else "serve" if args.serve else "save"
     kw = {"url": args.connect} if args.connect else {}
-    return RerunObserver(RerunConfig(mode=mode, path=path, **kw))
+    return RerunObserver(RerunConfig(mode=mode, path=_rrd_path(args), **kw))
+
+
+def _rrd_path(args: argparse.Namespace) -> Path:
+    return args.rrd or args.out / "rollouts.rrd"
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """Refuse to replace an earlier evaluation (or recording) unless --overwrite."""
+    targets = (args.out / "metrics.json",) + (() if args.no_rrd else (_rrd_path(args),))
+    taken = [p for p in targets if p.exists()]
+    if taken and not args.overwrite:
+        raise ConfigError(
+            f"{', '.join(map(str, taken))} already hold an evaluation; pass --overwrite to replace it "
+            "or choose another --out"
+        )
 
 
 def _print_table(comparison: dict, plant_checks: dict, labels: list[str]) -> None:
@@ -118,42 +152,45 @@ def _print_table(comparison: dict, plant_checks: dict, labels: list[str]) -> Non
 
 
 def run(args: argparse.Namespace) -> dict:
-    """Evaluate every run; returns the metrics dict (also written to --out)."""
+    """Evaluate every run; returns the metrics dict (also written to --out with its settings and figures)."""
     from arm_imitation.atomic import atomic_write_json
-    from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
+    from arm_imitation.eval.evaluate import evaluate_runs
+    from arm_imitation.settings import settings_to_dict
 
-    cfg = EvalConfig(
-        scenarios=scenario_list(args.scenario),
-        scenario=ScenarioConfig(
-            n_perturbed=args.n_perturbed,
-            perturb_radius=args.perturb_radius,
-            n_pushes=args.n_pushes,
-            push_force=args.push_force,
-            push_steps=args.push_steps,
-            extra_time=args.extra_time,
-            seed=args.seed,
-        ),
-        criteria=Criteria(),
-        threads=args.threads,
-    )
+    cfg = eval_config(args)
     missing = [str(r) for r in args.runs if not (r / "config.json").is_file()]
     if missing:
         raise CheckpointError(f"not train-policy run directories (no config.json): {missing}")
+    _check_out(args)
     observer = _observer(args)
     args.out.mkdir(parents=True, exist_ok=True)
+    results: list = []
     try:
-        metrics = evaluate_runs(args.runs, args.demos, cfg, [observer] if observer else [])
+        metrics = evaluate_runs(args.runs, args.demos, cfg, [observer] if observer else [], results)
     finally:
         if observer is not None:
             observer.close()
     metrics["rrd"] = None if observer is None else str(observer.path)
     atomic_write_json(args.out / "metrics.json", metrics)
+    atomic_write_json(args.out / "settings.json", settings_to_dict(cfg))
     if len(metrics["policies"]) > 1:
         atomic_write_json(
             args.out / "comparison.json",
             {"policies": metrics["policies"], "aggregate": metrics["aggregate"], "plant_check": metrics["plant_check"]},
         )
+    elif args.overwrite:
+        (args.out / "comparison.json").unlink(missing_ok=True)  # of the evaluation --overwrite replaced
+    if not args.no_figures:
+        _write_figures(args.out, metrics, results)
     return metrics
+
+
+def _write_figures(out: Path, metrics: dict, results: list) -> None:
+    from arm_imitation.atomic import atomic_write_bytes
+    from arm_imitation.viz.figures import evaluation_figures
+
+    for name, png in evaluation_figures(metrics, results).items():
+        atomic_write_bytes(out / name, png)
 
 
 def _rollout(args: argparse.Namespace) -> int:

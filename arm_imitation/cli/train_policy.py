@@ -1,9 +1,10 @@
 """`train-policy`: fit M2 (coupling or linear α) or behavioural cloning from recorded MCAP demos.
 
 Writes to --out (default runs/<shape>_<method>[_<alpha>]_s<seed>): policy.safetensors, config.json,
-metrics.json, certificate.json (M2), and resume.safetensors/resume.json. Exit codes: 0 done
-(converged or budget spent), 130 interrupted (Ctrl-C / SIGTERM; resumable with --resume), 2 bad
-input or configuration, 1 training failure (non-finite loss).
+metrics.json, certificate.json (M2), settings.json (every setting of the run: ``--config`` it to
+train it again), loss.png, and resume.safetensors/resume.json. Exit codes: 0 done (converged or
+budget spent), 130 interrupted (Ctrl-C / SIGTERM; resumable with --resume), 2 bad input or
+configuration, 1 training failure (non-finite loss).
 """
 
 from __future__ import annotations
@@ -13,18 +14,20 @@ import sys
 from pathlib import Path
 
 from arm_imitation.cli.common import run_command
-from arm_imitation.cli.options import add_settings, settings_values
+from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
+from arm_imitation.errors import ConfigError
 from arm_imitation.learn.config import TrainSettings
 
 
 def build_parser() -> argparse.ArgumentParser:
     """All options of `train-policy` (the training options come from TrainSettings)."""
     p = argparse.ArgumentParser(
-        prog="train-policy",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog="train-policy", description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
     )
-    p.add_argument("--demos", type=Path, required=True, help="DIR/<Shape> with demo_*.mcap, or DIR with --shape")
+    p.add_argument("--config", type=Path, metavar="FILE", help=CONFIG_HELP)
+    p.add_argument(
+        "--demos", type=Path, help="DIR/<Shape> with demo_*.mcap, or DIR with --shape (or demo_dir in --config)"
+    )
     p.add_argument("--shape", help="shape folder inside --demos")
     add_settings(p, TrainSettings)
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -34,9 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from_args(args: argparse.Namespace) -> TrainSettings:
-    """TrainSettings of parsed options."""
-    demo_dir = args.demos / args.shape if args.shape else args.demos
-    return TrainSettings(demo_dir=demo_dir, stop_after=args.stop_after, **settings_values(TrainSettings, args))
+    """TrainSettings of the defaults, the --config file and the options given, in that order."""
+    values = config_file(args)
+    if args.demos is not None:
+        values["demo_dir"] = str(args.demos / args.shape if args.shape else args.demos)
+    elif args.shape:
+        raise ConfigError("--shape needs --demos DIR")
+    if "demo_dir" not in values:
+        raise ConfigError("the demos are missing: pass --demos DIR (or demo_dir in --config)")
+    if args.stop_after is not None:
+        values["stop_after"] = args.stop_after
+    return merged_settings(TrainSettings, args, values)
 
 
 def _train(args: argparse.Namespace) -> int:

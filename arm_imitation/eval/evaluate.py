@@ -9,34 +9,19 @@ variant, goal, limits or control period differ from its training plant.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from arm_imitation import __version__
 from arm_imitation.errors import CheckpointError, ConfigError
+from arm_imitation.eval.config import EvalConfig  # noqa: F401  (re-exported API)
 from arm_imitation.eval.plant_check import plant_check
-from arm_imitation.eval.scenarios import SCENARIOS, DemoCase, ScenarioConfig, build_batch, demo_case
+from arm_imitation.eval.scenarios import DemoCase, build_batch, demo_case, describe
 from arm_imitation.eval.scoring import Criteria, ScoreInput, aggregate, score
 from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
 from arm_imitation.sim.plant import Plant
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs)."""
-
-    scenarios: tuple[str, ...] = SCENARIOS
-    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
-    criteria: Criteria = field(default_factory=Criteria)
-    threads: int = 0
-    plant_check: bool = True
-
-    def __post_init__(self) -> None:
-        bad = [s for s in self.scenarios if s not in SCENARIOS]
-        if bad or not self.scenarios:
-            raise ConfigError(f"unknown scenarios {bad or []}; valid: {list(SCENARIOS)}")
 
 
 @dataclass
@@ -177,8 +162,11 @@ def _records(res: RolloutResult, scores: list[dict], batch, lr: LoadedRun, label
     return rows
 
 
-def evaluate_run(lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observers=()) -> tuple[list[dict], dict]:
-    """All scenario rollouts of one run (one lock-step batch per held-out demo) and its plant check."""
+def evaluate_run(
+    lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observers=(), results: list | None = None
+) -> tuple[list[dict], dict]:
+    """All scenario rollouts of one run (one lock-step batch per held-out demo) and its plant check;
+    ``results`` (optional) receives (label, demo case, RolloutResult, goal (2,) m) per batch (for figures)."""
     records, stats = [], {"physics_steps": 0, "sim_wall_s": 0.0}
     engine = EngineConfig(threads=cfg.threads)
     for case in lr.cases:
@@ -192,6 +180,8 @@ def evaluate_run(lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observer
 
         res = simulate(lr.plant, lr.policy, batch, engine, observers, scorer)
         records += _records(res, scorer(res), batch, lr, label, case)
+        if results is not None:
+            results.append((label, case, res, lr.plant.goal_xy))
         stats["physics_steps"] += res.physics_steps
         stats["sim_wall_s"] += res.wall_time_s
     check = plant_check(lr.plant, lr.policy) if cfg.plant_check else {}
@@ -214,15 +204,16 @@ def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
     return labels, names
 
 
-def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=()) -> dict:
-    """The metrics.json dict for ``run_dirs`` (see rollout_cli's docstring for the layout)."""
+def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), results: list | None = None) -> dict:
+    """The metrics.json dict for ``run_dirs`` (see rollout_cli's docstring for the layout); ``results``
+    as in :func:`evaluate_run`."""
     t0 = time.perf_counter()
     runs = [load_run(Path(r), demos) for r in run_dirs]
     labels, names = _names(runs)
     scenarios = {s: [] for s in cfg.scenarios}
     checks, physics, sim_wall = {}, 0, 0.0
     for lr, label, name in zip(runs, labels, names):
-        records, check = evaluate_run(lr, label, name, cfg, observers)
+        records, check = evaluate_run(lr, label, name, cfg, observers, results)
         for rec in records:
             scenarios[rec["scenario"]].append(rec)
         checks[name] = check
@@ -254,7 +245,7 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=()) -
         ],
         "config": {
             "scenarios": list(cfg.scenarios),
-            "scenario": cfg.scenario.describe(dt),
+            "scenario": describe(cfg.scenario, dt),
             "criteria": asdict(cfg.criteria),
             "threads": cfg.threads,
         },

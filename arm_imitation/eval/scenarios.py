@@ -27,51 +27,21 @@ import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, UnreachableMappingError
+from arm_imitation.eval.config import SCENARIOS, ScenarioConfig  # noqa: F401  (re-exported API)
 from arm_imitation.sim.arm import LINK_BODIES
 from arm_imitation.sim.engine import Push, RolloutBatch
 from arm_imitation.sim.plant import Plant, scaled_model
 from arm_imitation.task.kinematics import TwoLinkKinematics
 
-SCENARIOS = ("nominal", "perturbed", "pushes", "mismatch")
 
-
-@dataclass(frozen=True)
-class ScenarioConfig:
-    """Scenario parameters (SI units); see the module docstring."""
-
-    n_perturbed: int = 20
-    perturb_radius: float = 0.02
-    n_pushes: int = 8
-    push_force: float = 5.0
-    push_steps: int = 2
-    push_window: tuple[float, float] = (0.25, 0.75)
-    mismatch: tuple[tuple[float, float], ...] = ((0.8, 0.8), (0.8, 1.2), (1.2, 0.8), (1.2, 1.2))
-    extra_time: float = 2.0
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.n_perturbed < 0 or self.n_pushes < 0 or self.push_steps < 1:
-            raise ConfigError(
-                f"need n_perturbed, n_pushes >= 0 and push_steps >= 1, got "
-                f"{self.n_perturbed}, {self.n_pushes}, {self.push_steps}"
-            )
-        if not (self.perturb_radius >= 0 and self.push_force >= 0 and self.extra_time >= 0):
-            raise ConfigError("perturb_radius, push_force and extra_time must be >= 0")
-        lo, hi = self.push_window
-        if not 0 <= lo <= hi <= 1:
-            raise ConfigError(f"push_window must satisfy 0 <= lo <= hi <= 1, got {self.push_window}")
-        for m, d in self.mismatch:
-            if not (m > 0 and d >= 0):
-                raise ConfigError(f"mismatch scales need mass > 0, damping >= 0, got {(m, d)}")
-
-    def describe(self, dt: float) -> dict:
-        """JSON description of the distributions, for metrics.json."""
-        return {
-            **asdict(self),
-            "push_impulse_Ns": self.push_force * self.push_steps * dt,
-            "push_bodies": list(LINK_BODIES),
-            "doc": __doc__,
-        }
+def describe(cfg: ScenarioConfig, dt: float) -> dict:
+    """JSON description of the distributions of ``cfg`` at control period ``dt`` s, for metrics.json."""
+    return {
+        **asdict(cfg),
+        "push_impulse_Ns": cfg.push_force * cfg.push_steps * dt,
+        "push_bodies": list(LINK_BODIES),
+        "doc": __doc__,
+    }
 
 
 @dataclass(frozen=True)

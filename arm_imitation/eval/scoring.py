@@ -27,10 +27,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from dtaidistance import dtw_ndim
 
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.eval import stats as paired_stats
+from arm_imitation.settings import option
 
 
 @dataclass(frozen=True)
@@ -42,11 +42,11 @@ class Criteria:
     diverged: failed simulation, or final distance > max(start distance, ``diverge_floor_mm``).
     """
 
-    tol_mm: float = 5.0
-    rest_speed_mm_s: float = 5.0
-    window_s: float = 0.5
-    diverge_floor_mm: float = 20.0
-    lyapunov_rtol: float = 1e-3
+    tol_mm: float = option(5.0, "mm, converged: distance to the goal over the final window")
+    rest_speed_mm_s: float = option(5.0, "mm/s, converged: end-effector speed over the final window")
+    window_s: float = option(0.5, "s, the final window judged for convergence")
+    diverge_floor_mm: float = option(20.0, "mm, diverged: ends farther from the goal than its start and this")
+    lyapunov_rtol: float = option(1e-3, "largest rise of zᵀPz per control period, relative to V_0, still monotone")
 
     def __post_init__(self) -> None:
         for name in ("tol_mm", "rest_speed_mm_s", "window_s", "diverge_floor_mm", "lyapunov_rtol"):
@@ -88,6 +88,8 @@ def path_rms_mm(ee, ee_ref) -> float:
 
 def dtw_distance(a, b) -> float:
     """DTW D = sqrt(min over warping paths Σ |a_i − b_j|²) of a (T1, d) and b (T2, d) (dtaidistance)."""
+    from dtaidistance import dtw_ndim
+
     a, b = _pair(a, b, "dtw_distance")
     return float(dtw_ndim.distance(np.ascontiguousarray(a), np.ascontiguousarray(b), use_c=True))
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import stats
 
 from arm_imitation.errors import ConfigError, DataShapeError
 
@@ -85,6 +84,8 @@ def wilcoxon_p(diffs) -> float:
     finite = np.abs(d[np.isfinite(d)])
     big = (finite.max() if finite.size else 0.0) + 1.0
     d = np.where(np.isfinite(d), d, np.sign(d) * big)
+    from scipy import stats  # imported here: loading the scores module stays cheap
+
     return float(stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
 
 

@@ -57,6 +57,7 @@ class TrainSettings:
     threads: int = option(1, "torch threads (bitwise determinism needs the same value)")
     out: Path | None = option(None, "run directory (default runs/<shape>_<method>[_<alpha>]_s<seed>)")
     progress: bool = option(True, "show a progress bar")
+    plots: bool = option(True, "draw the loss curves into loss.png")
     stop_after: int | None = option(None, "test hook: behave as interrupted after this many iterations", cli=False)
 
     def __post_init__(self) -> None:

@@ -1,19 +1,22 @@
 """Train one policy from recorded demos: data, model, optimisation, checkpoint, metrics (library API).
 
 ``train(settings)`` is what ``train-policy`` runs. It writes into ``settings.out`` (default
-``runs/<shape>_<method>[_<alpha>]_s<seed>``): policy.safetensors, config.json, metrics.json,
-certificate.json (M2) and resume.safetensors/resume.json.
+``runs/<shape>_<method>[_<alpha>]_s<seed>``): settings.json (the settings, demo folder resolved:
+``train-policy --config`` of it trains the run again), policy.safetensors, config.json,
+metrics.json, certificate.json (M2), loss.png (unless ``settings.plots`` is off) and
+resume.safetensors/resume.json.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
 import torch
 
 from arm_imitation import __version__
-from arm_imitation.atomic import atomic_write_json
+from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.koopman.fit import LoopState, run
 from arm_imitation.learn import policies
@@ -29,6 +32,7 @@ from arm_imitation.learn.config import TrainSettings, make_run_config, resume_ke
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
+from arm_imitation.settings import settings_to_dict
 
 EXIT_INTERRUPTED = 130
 
@@ -92,6 +96,8 @@ def train(
     data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=settings.holdout))
     out = settings.out or Path("runs") / settings.default_name(data.shape)
     _prepare_out(out, resume, overwrite)
+    resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve(), out=out)
+    atomic_write_json(out / "settings.json", settings_to_dict(resolved))
     config = make_run_config(settings, data)
     kind = policies.kind(settings.method)
     torch.manual_seed(settings.seed)
@@ -107,4 +113,8 @@ def train(
     tensors, opt_meta = snapshot(model, opt)
     save_resume(out, tensors, {"config": resume_key(config), "optimizer": opt_meta, "loop": state.to_dict()})
     metrics = _write_outputs(out, config, model, data, state, {"setup_s": t_setup, "threads": settings.threads})
+    if settings.plots and state.history:
+        from arm_imitation.viz.figures import loss_curves
+
+        atomic_write_bytes(out / "loss.png", loss_curves(state.history, f"{out.name}: {state.status}"))
     return (EXIT_INTERRUPTED if state.status == "interrupted" else 0), metrics

@@ -19,12 +19,15 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, SimulationError
 from arm_imitation.task.kinematics import TwoLinkKinematics
+
+if TYPE_CHECKING:
+    import mujoco
 
 MODEL_DIR = Path(__file__).resolve().parents[2] / "models" / "two_link_arm"
 SCENE_FILES = {"vertical": "scene.xml", "table": "scene_table.xml"}
@@ -195,6 +198,8 @@ def build_xml(config: ArmConfig) -> str:
 
 def check_warnings(data: mujoco.MjData, context: str) -> None:
     """Raise SimulationError if MuJoCo raised any warning (NaN/unstable state, bad controls...)."""
+    import mujoco  # here: describing the arm (and listing its variants) needs no simulator
+
     counts = data.warning.number  # (mjNWARNING,) array; iterating the struct list is ~50x slower
     if counts.any():
         hit = {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(counts) if n}

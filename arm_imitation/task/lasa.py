@@ -16,8 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import scipy.io
-from scipy.interpolate import CubicSpline
 
 from arm_imitation.errors import UnknownShapeError
 
@@ -177,6 +175,8 @@ def _load_shape(name: str) -> LasaShape:
     path = data_dir() / f"{name}.mat"
     if not path.is_file():
         raise FileNotFoundError(f"LASA file for shape {name!r} missing: {path}")
+    import scipy.io  # imported here: listing the shapes (e.g. for --help) needs no scipy
+
     mat = scipy.io.loadmat(str(path))
     demos = tuple(_demo_from_struct(d) for d in mat["demos"][0])
     for demo in demos:
@@ -204,6 +204,8 @@ def resample_authors(demo: LasaDemo, dt: float = AUTHORS_DT) -> tuple[np.ndarray
     n = int(np.floor(t_end / dt + 1e-9)) + 1
     t = np.arange(n, dtype=np.float64) * dt
     t = t[t <= t_end]
+    from scipy.interpolate import CubicSpline
+
     pos = CubicSpline(demo.t, demo.pos, axis=0)(t)
     vel = CubicSpline(demo.t, demo.vel, axis=0)(t)
     pos[-1] = 0.0
