@@ -201,3 +201,29 @@ def test_tf_pose_and_string_messages_match_the_reference_encoder(pairs):
         ],
     )
     assert [string_message("<robot é/>")] == _reference(STRING, [{"data": "<robot é/>"}])
+
+
+def test_record_demos_rrd_shows_the_arm_the_reference_and_the_measured_path(tmp_path):
+    from rerun_fixtures import read_rrd, static, temporal
+
+    from arm_imitation.atomic import file_mode
+    from arm_imitation.cli.record_demos import main
+    from arm_imitation.data.reader import read_demo
+
+    rrd = tmp_path / "demos.rrd"
+    argv = ["--shape", "Angle", "--demo", "1", "--augment", "none", "--out", str(tmp_path), "--workers", "1"]
+    assert main([*argv, "--no-progress", "--rrd", str(rrd)]) == 0
+    rec, ents = read_demo(tmp_path / "Angle" / "demo_1.mcap"), read_rrd(rrd)
+    root = "/rollouts/expert/Angle/demo_1"
+    steps, times, translation = temporal(ents[f"{root}/arm/forearm"], "Transform3D:translation")
+    assert list(steps) == list(range(rec.n_steps))
+    np.testing.assert_allclose(times, rec.t, atol=1e-9)
+    np.testing.assert_allclose(translation[:, 0, :2], 0.3 * np.c_[np.cos(rec.q[:, 0]), np.sin(rec.q[:, 0])], atol=1e-6)
+    reference = np.array(static(ents[f"{root}/demo"], "LineStrips3D:strips")[0])[:, :2]
+    np.testing.assert_allclose(reference, rec.ee_ref, atol=1e-6)
+    _, _, path = temporal(ents[f"{root}/ee_path"], "LineStrips3D:strips")
+    np.testing.assert_allclose(path[0, 0, :, :2], rec.ee, atol=1e-6)
+    _, _, tau = temporal(ents[f"{root}/torque"], "Scalars:scalars")
+    np.testing.assert_allclose(tau[1:, :2], rec.tau[:-1], rtol=1e-12)
+    assert len(RrdReader(rrd).blueprints()) == 1 and (rrd.stat().st_mode & 0o777) == file_mode()
+    assert main([*argv, "--no-progress", "--view"]) == 2  # --view needs the recording

@@ -5,12 +5,12 @@ python tools/bench_policy.py RUN_DIR [RUN_DIR ...]
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-
-from arm_imitation.learn.deploy import load_policy
 
 
 def per_call_us(fn, reps: int) -> float:
@@ -24,8 +24,13 @@ def per_call_us(fn, reps: int) -> float:
     return best * 1e6
 
 
-def main() -> int:
-    for run in sys.argv[1:]:
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="train-policy run directories")
+    args = p.parse_args(argv)
+    from arm_imitation.learn.deploy import load_policy
+
+    for run in args.runs:
         pol = load_policy(run)
         q_goal = np.asarray(pol.config["plant"]["q_goal"])
         rng = np.random.default_rng(0)

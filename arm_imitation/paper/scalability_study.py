@@ -28,6 +28,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
+from arm_imitation.arguments import Accumulate
+
 QUICK_N, DEFAULT_N = (4, 8, 16), (4, 8, 16, 32, 64)
 CSV_FIELDS = (
     "method",
@@ -45,9 +47,9 @@ CSV_FIELDS = (
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--n", type=int, nargs="+", help=f"system dimensions (default {list(DEFAULT_N)})")
+    p.add_argument("--n", type=int, nargs="+", action=Accumulate, help=f"system dimensions (default {list(DEFAULT_N)})")
     p.add_argument("--repeats", type=int, default=3, help="runs per (method, n), seeds 0..repeats-1")
-    p.add_argument("--methods", nargs="+", default=["ours", "pgd"], help="subset of: ours pgd")
+    p.add_argument("--methods", nargs="+", action=Accumulate, default=["ours", "pgd"], help="subset of: ours pgd")
     p.add_argument("--tol", type=float, default=1e-2, help="convergence: relative imitation error <= tol")
     p.add_argument("--max-seconds", type=float, default=600.0, help="per-run time limit")
     p.add_argument("--max-iters", type=int, default=5000, help="per-run iteration limit")

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from arm_imitation.arguments import Accumulate
 from arm_imitation.atomic import atomic_write_json
 from arm_imitation.learn.config import TrainSettings
 from arm_imitation.learn.training import train
@@ -64,9 +65,11 @@ def run_one(folder: Path, out: Path, method: str, args) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--shapes", nargs="+", default=list(DEFAULT_SHAPES))
-    p.add_argument("--variants", nargs="+", default=["vertical", "table"], choices=["vertical", "table"])
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    p.add_argument("--shapes", nargs="+", action=Accumulate, default=list(DEFAULT_SHAPES))
+    p.add_argument(
+        "--variants", nargs="+", action=Accumulate, default=["vertical", "table"], choices=["vertical", "table"]
+    )
+    p.add_argument("--methods", nargs="+", action=Accumulate, default=list(METHODS), choices=list(METHODS))
     p.add_argument("--demos", type=Path, default=Path("demos/matrix"))
     p.add_argument("--out", type=Path, default=Path("runs/matrix"))
     p.add_argument("--max-iters", type=int, default=TrainSettings.max_iters)

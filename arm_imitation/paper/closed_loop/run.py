@@ -27,6 +27,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from arm_imitation.arguments import Accumulate
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 from arm_imitation.paper.closed_loop.figures import fig4c, fig5
@@ -52,11 +53,13 @@ QUICK = dict(max_iters=25, n_perturbed=3, n_pushes=2)
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--shapes", nargs="+", default=["Angle", "CShape", "Sine", "WShape"])
-    p.add_argument("--variants", nargs="+", default=["vertical", "table"], choices=["vertical", "table"])
-    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help="name[:key=val,...]")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0])
-    p.add_argument("--folds", nargs="+", default=["6"], help="held-out demo indices 0..6, or 'all'")
+    p.add_argument("--shapes", nargs="+", action=Accumulate, default=["Angle", "CShape", "Sine", "WShape"])
+    p.add_argument(
+        "--variants", nargs="+", action=Accumulate, default=["vertical", "table"], choices=["vertical", "table"]
+    )
+    p.add_argument("--methods", nargs="+", action=Accumulate, default=list(DEFAULT_METHODS), help="name[:key=val,...]")
+    p.add_argument("--seeds", nargs="+", action=Accumulate, type=int, default=[0])
+    p.add_argument("--folds", nargs="+", action=Accumulate, default=["6"], help="held-out demo indices 0..6, or 'all'")
     p.add_argument("--scenario", action="append", choices=SCENARIOS, help="repeatable (default all)")
     d = ScenarioConfig()
     p.add_argument("--n-perturbed", type=int, default=d.n_perturbed)

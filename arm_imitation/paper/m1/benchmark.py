@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from arm_imitation.arguments import Accumulate
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.paper.m1 import runner as mb
@@ -45,10 +46,12 @@ REFERENCE = "authors' released SKEL models (NOTES.md): median 0.0625, mean 0.110
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--shape", nargs="+", help="shape names (overrides --set); any of the 30 LASA shapes")
+    p.add_argument(
+        "--shape", nargs="+", action=Accumulate, help="shape names (overrides --set); any of the 30 LASA shapes"
+    )
     p.add_argument("--set", choices=sorted(SETS), default="single", help="shape set (default: the 26 single shapes)")
     p.add_argument("--multi", action="store_true", help="same as --set multi (the 4 Multi_Models shapes)")
-    p.add_argument("--fold", type=int, nargs="+", help="held-out demo indices 0-6 (default: all 7)")
+    p.add_argument("--fold", type=int, nargs="+", action=Accumulate, help="held-out demo indices 0-6 (default: all 7)")
     p.add_argument("--method", default="skel", help=f"one of {sorted(METHODS)}")
     p.add_argument(
         "--quick", action="store_true", help=f"CI smoke: 2 shapes, folds {QUICK_FOLDS}, {QUICK_EPOCHS} epochs"
@@ -69,11 +72,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--option",
         nargs="+",
+        action=Accumulate,
         default=[],
         metavar="KEY=VALUE",
         help="override any field of the method's config, e.g. warmup_epochs=20 feature_init_scale=3",
     )
-    p.add_argument("--plot-shapes", nargs="*", help="shapes for trajectories.png (default: up to 6 of the run)")
+    p.add_argument(
+        "--plot-shapes", nargs="*", action=Accumulate, help="shapes for trajectories.png (default: up to 6 of the run)"
+    )
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", type=Path, required=True, help="output directory")

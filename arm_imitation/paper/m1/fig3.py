@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from arm_imitation.arguments import Accumulate
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.paper.m1 import runner as mb
@@ -46,7 +47,7 @@ GOAL_FRACTION, DISPLAY_EXTENTS = 0.05, 3.0
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--shapes", nargs="+", default=list(DEFAULT_SHAPES))
+    p.add_argument("--shapes", nargs="+", action=Accumulate, default=list(DEFAULT_SHAPES))
     p.add_argument("--fold", type=int, default=0, help="held-out demo 0-6 (default 0)")
     p.add_argument("--epochs", type=int, help="training epochs of both methods (default: each method's own)")
     p.add_argument("--horizon", type=float, default=3.0, help="rollout length in multiples of the test demo length")

@@ -17,6 +17,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from arm_imitation.arguments import Accumulate
 from arm_imitation.errors import ArmImitationError, ConfigError
 from arm_imitation.paper.reproduce.report import write_report
 from arm_imitation.paper.reproduce.steps import ROOT, STEPS, _display, plan, run_step
@@ -27,7 +28,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--out", type=Path, help="output folder (default results/paper, or results/paper_quick with --quick)"
     )
-    p.add_argument("--only", nargs="+", metavar="STEP", help=f"run only these steps, of {list(STEPS)}")
+    p.add_argument(
+        "--only", nargs="+", action=Accumulate, metavar="STEP", help=f"run only these steps, of {list(STEPS)}"
+    )
     p.add_argument("--quick", action="store_true", help="every tool in its quick (smoke) mode")
     p.add_argument("--force", action="store_true", help="rerun commands whose output already exists")
     p.add_argument("--address", help="run the sweeps on this Ray cluster (host:port; default a local Ray)")
