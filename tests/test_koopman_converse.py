@@ -96,7 +96,7 @@ def test_converse_stabilizable_reproduces_triple():
 
 
 def test_lqr_stabilises_dean_laplacian():
-    """The unstable graph-Laplacian system of Dean et al. (NOTES.md), n = 3 and its tridiagonal n = 10."""
+    """The unstable graph-Laplacian system of Dean et al. (docs/method.md), n = 3 and its tridiagonal n = 10."""
     for n in (3, 10):
         A = 1.01 * np.eye(n) + 0.01 * (np.eye(n, k=1) + np.eye(n, k=-1))
         assert np.abs(np.linalg.eigvals(A)).max() > 1

@@ -103,7 +103,7 @@ def _gauge(m, c):
 
 
 def test_scale_degeneracy_free_vs_normalized():
-    """NOTES.md pitfall: with free s the gauge keeps J_SE', the J_SL dynamics term and the deployed
+    """docs/method.md pitfall: with free s the gauge keeps J_SE', the J_SL dynamics term and the deployed
     torque, but shrinks the v-space imitation term by c²; normalised s (s(0) = 0) removes the gauge."""
     X, U = _data()
     c = 0.1

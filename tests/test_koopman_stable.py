@@ -87,7 +87,7 @@ def test_stabilizable_triple_guarantees(N, m):
 
 @pytest.mark.parametrize("N,m", [(3, 1), (6, 2), (12, 4)])
 def test_corrected_gain_equals_paper_form(N, m):
-    """A = A_CL − BK with K = (BᵀB)⁻¹(BᵀA_CL − S) equals [B⊥; Bᵀ]⁻¹[B⊥ A_CL; S] (NOTES.md)."""
+    """A = A_CL − BK with K = (BᵀB)⁻¹(BᵀA_CL − S) equals [B⊥; Bᵀ]⁻¹[B⊥ A_CL; S] (docs/method.md)."""
     g = torch.Generator().manual_seed(N)
     for _ in range(10):
         L = torch.randn(8, 2 * N, 2 * N, generator=g, dtype=torch.float64)

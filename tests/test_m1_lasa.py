@@ -30,7 +30,7 @@ def _one_thread():
 
 
 def regenerate(demo, dt=0.05):
-    """The NOTES.md recipe, written independently: not-a-knot splines of pos and vel, grid k·dt <= t_end, last = 0."""
+    """The docs/method.md recipe, written independently: not-a-knot splines of pos, vel; grid k·dt <= t_end; last 0."""
     t = np.arange(0.0, demo.t[-1] + 1e-12, dt)
     t = t[t <= demo.t[-1]]
     out = np.concatenate(

@@ -9,7 +9,7 @@ out="outputs/quickstart"
 export RERUN_TELEMETRY_ENABLED=false MUJOCO_GL=egl
 bash tools/setup.sh
 bin=.venv/bin
-$bin/record-demos --shape "$shape" --out "$out/demos"
+$bin/record-demos --shape "$shape" --out "$out/demos" --rrd "$out/demos.rrd"
 $bin/train-policy --demos "$out/demos" --shape "$shape" --method m2 --alpha coupling \
     --out "$out/runs/m2_coupling" --overwrite
 $bin/train-policy --demos "$out/demos" --shape "$shape" --method bc \

@@ -1,7 +1,7 @@
 """Excitation episodes recorded beside every clean demonstration (pure numpy, seeded).
 
 Why: with clean expert data the torque is almost a function of the state, so a learned model's
-input matrix is unidentifiable (NOTES.md). For each LASA demo k we therefore also record
+input matrix is unidentifiable (docs/method.md). For each LASA demo k we therefore also record
 
 * ``noise<j>``   the clean reference tracked while executing expert + zero-mean Gaussian torque
                  noise, i.i.d. per control step (held over the step), std = ``noise_scale`` x the

@@ -14,8 +14,11 @@ import mujoco
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control probes a GL backend on import; stay headless
-from dm_control.mujoco import Physics
-from dm_control.mujoco.wrapper import MjModel
+try:
+    from dm_control.mujoco import Physics
+    from dm_control.mujoco.wrapper import MjModel
+except ImportError as exc:  # an optional dependency
+    raise ImportError("arm_imitation.env needs dm_control: pip install -e '.[env]'") from exc
 
 from arm_imitation.sim.arm import EE_SITE, LINK_BODIES
 from arm_imitation.sim.plant import Plant

@@ -4,7 +4,7 @@
 - "coupling": u = v ⊙ exp(s(x)) + h(x)                        (paper, anchored=False), or
               u = u_eq + v ⊙ exp(s(x)) + h(x) − h(0)          (anchored=True, default),
   with s bounded: s = s_max·tanh((ŝ(x) − ŝ(0))/s_max) ("normalized": s(0) = 0, which removes the scale
-  gauge (v, B, K, s) → (c v, B/c, c K, s − log c) of NOTES.md) or s = s_max·tanh(ŝ(x)/s_max) ("free").
+  gauge (v, B, K, s) → (c v, B/c, c K, s − log c) of docs/method.md) or s = s_max·tanh(ŝ(x)/s_max) ("free").
   ŝ and ĥ are the two halves of one small MLP x -> (ŝ, ĥ). s_max = None drops the tanh bound.
 u_eq (E, n_u) is a buffer (not trained), set from data with ``set_u_eq``; it is the torque at x = 0.
 """

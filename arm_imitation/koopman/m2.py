@@ -1,7 +1,7 @@
 """M2: batched stabilizable Koopman model z = φ(x), z_{t+1} = A z_t + B v_t, x = φ_L(z), u = α(x, v).
 
 (A, B, K, A_CL) come from ``stabilizable_triple`` (A + BK = A_CL, ρ(A_CL) < 1 for every parameter
-value); the deployed policy is u = α(x, K φ(x)). Loss (NOTES.md Eq. 26, plus an optional torque-space
+value); the deployed policy is u = α(x, K φ(x)). Loss (docs/method.md Eq. 26, plus an optional torque-space
 imitation term): c1 J_SE' + c2 J_SL + c3 α_rec J_RE' + c4 J_U, where with z̃ = φ(x̃),
 ṽ = α⁻¹(x̃, ũ_exec), ṽᴸ = α⁻¹(x̃, ũ_label):
   J_SE' = Σ |z̃_{t+1} − A z̃_t − B ṽ_t|²,  J_SL = Σ |z̃_{t+1} − A_CL z̃_t|² + Σ |ṽᴸ_t − K z̃_t|²,

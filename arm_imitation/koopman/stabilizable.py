@@ -1,4 +1,4 @@
-"""Free parameterization of stabilizable pairs (Prop. 3, with the corrected gain of NOTES.md).
+"""Free parameterization of stabilizable pairs (Prop. 3, with the corrected gain of docs/method.md).
 
 A_CL = stable_matrix(L, R) is Schur stable; B (N x m) is free; the gain is either free (K) or
 derived from the paper's free S: K = (BᵀB)⁻¹(Bᵀ A_CL − S). Then A = A_CL − B K, so A + B K = A_CL

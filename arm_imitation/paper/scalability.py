@@ -13,7 +13,7 @@ of all optimisation iterations up to it (metric evaluation is not timed).
 
 Methods:
 - "ours": a stabilizable model (koopman.m2.M2 with φ = identity, [I 0] decoder, linear α, free
-  gain K): (A, B, K) learned jointly by Adam on J_SE' + J_SL (NOTES.md Eq. 26); unconstrained,
+  gain K): (A, B, K) learned jointly by Adam on J_SE' + J_SL (docs/method.md Eq. 26); unconstrained,
   A + BK is Schur for every parameter value.
 - "pgd": Havens & Hu 2021 projected gradient descent with (Â, B̂) from least squares, on the convex
   reparameterisation K = L Q⁻¹: a gradient step of f(K) = mean |u* − K x|² in (L, Q), then the
@@ -236,7 +236,10 @@ class LMIProjector:
     def __init__(
         self, A: np.ndarray, B: np.ndarray, margin: float = 1e-3, solver: str = "SCS", eps: float | None = None
     ):
-        import cvxpy as cp
+        try:
+            import cvxpy as cp
+        except ImportError as exc:
+            raise ConfigError("the PGD baseline needs the paper extra: pip install -e '.[paper]'") from exc
 
         if solver not in SOLVERS:
             raise ConfigError(f"unknown SDP solver {solver!r}; valid: {list(SOLVERS)}")

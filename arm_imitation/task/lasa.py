@@ -191,7 +191,7 @@ def load_all(names: tuple[str, ...] = SHAPES) -> dict[str, LasaShape]:
 
 
 def resample_authors(demo: LasaDemo, dt: float = AUTHORS_DT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The authors' M1 resampling (NOTES.md "LASA protocol for M1").
+    """The authors' M1 resampling (docs/method.md "LASA protocol for M1").
 
     Not-a-knot cubic splines of pos and of vel, each separately, over ``demo.t``, evaluated at
     ``t = 0, dt, 2 dt, ... <= t_end``; the last sample of pos and vel is then set to exactly 0.

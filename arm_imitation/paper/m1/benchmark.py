@@ -1,4 +1,4 @@
-"""M1 (SKEL) on LASA, exactly the NOTES.md protocol: shapes × leave-one-out folds, batched training.
+"""M1 (SKEL) on LASA, exactly the docs/method.md protocol: shapes × leave-one-out folds, batched training.
 
     python tools/lasa_m1_benchmark.py [--shape NAME ...] [--set single|multi|all] [--multi]
         [--fold K ...] [--method skel] [--quick] [--epochs N] [--seed S] [--workers 2] [--threads 1]
@@ -41,7 +41,9 @@ from arm_imitation.task import lasa
 SETS = {"single": lasa.SINGLE_SHAPES, "multi": lasa.MULTI_SHAPES, "all": lasa.SHAPES}
 QUICK = {"single": ("Angle", "Sine"), "multi": ("Multi_Models_1",), "all": ("Angle", "Multi_Models_1")}
 QUICK_FOLDS, QUICK_EPOCHS = (0, 3), 60
-REFERENCE = "authors' released SKEL models (NOTES.md): median 0.0625, mean 0.110, 1/182 > 1 (max 1.12), pos RMSE 5.7 mm"
+REFERENCE = (
+    "authors' released SKEL models (docs/method.md): median 0.0625, mean 0.110, 1/182 > 1 (max 1.12), pos RMSE 5.7 mm"
+)
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -3,7 +3,7 @@
     python tools/fig3_skel_vs_lkis.py --out DIR [--shapes Angle Sine WShape GShape] [--fold 0]
         [--epochs N] [--horizon 3] [--half-width 0.1] [--seed 0] [--threads 1] [--quick]
 
-For each shape, fold ``--fold`` (the held-out demo) of the NOTES.md LASA protocol is trained with
+For each shape, fold ``--fold`` (the held-out demo) of the docs/method.md LASA protocol is trained with
 SKEL (tools/lasa_m1_benchmark.py's runner, all shapes in one batched model) and with LKIS (same
 protocol and seeds). Both models are simulated for ceil(horizon × T_test) steps from the held-out
 demo's first state and from a 3 × 3 grid of perturbed starts (square of half-width

@@ -1,6 +1,6 @@
-"""M1 (SKEL) on LASA: the NOTES.md leave-one-out protocol, batched training and scoring.
+"""M1 (SKEL) on LASA: the docs/method.md leave-one-out protocol, batched training and scoring.
 
-Protocol (NOTES.md, "LASA protocol for M1"): state x = [pos; vel] (mm, mm/s) on the authors' 0.05 s
+Protocol (docs/method.md, "LASA protocol for M1"): state x = [pos; vel] (mm, mm/s) on the authors' 0.05 s
 grid (``lasa.state_authors``); fold k of a shape trains on its 6 other demos and tests on demo k;
 each state dimension is divided by its max |value| over the fold's training demos; the model is
 simulated from the test demo's first state for as many samples as the test demo has, mapped back to
@@ -96,7 +96,7 @@ class FitExecution:
 class SkelConfig(FitExecution):
     """SKEL training configuration (execution fields: ``FitExecution``).
 
-    Fixed by the paper / NOTES.md: n_z = N = 20, hidden (50, 50) ReLU for φ_NN and φ_L,
+    Fixed by the paper / docs/method.md: n_z = N = 20, hidden (50, 50) ReLU for φ_NN and φ_L,
     alpha_rec = 1e3, eps = 1e-8, float64, Adam, loss Eq. 13 (``M1.loss``).
     Tuned here (on subsets of the 182 LASA folds; see the benchmark report):
       epochs, lr: Adam steps; lr rises linearly over warmup_epochs (the first full-size steps
