@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -48,11 +49,18 @@ def grid(fn=work) -> list[Task]:
 
 @pytest.fixture(scope="module")
 def local_ray():
+    """A local Ray for this module; shut down afterwards with the signal handlers ray.init replaced."""
     import ray
 
-    if not ray.is_initialized():
+    started = not ray.is_initialized()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    if started:
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
+    if started:
+        ray.shutdown()
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
 
 
 def values(records):

@@ -1,7 +1,6 @@
 """Demo files as viewers import them: Rerun's MCAP import draws the arm, TF frames are the simulated
 arm's, every channel states its ROS 2 QoS, and the viewer messages are standard CDR."""
 
-import io
 import subprocess
 import sys
 from collections import defaultdict
@@ -12,9 +11,9 @@ import pyarrow as pa
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from mcap_ros2.writer import Writer
 from rerun.chunk import RrdReader
 from rollout_fixtures import demo_dir, heldout_record
+from test_cdr import reference_bytes
 
 from arm_imitation.data.schema import (
     LATCHED_TOPICS,
@@ -24,7 +23,6 @@ from arm_imitation.data.schema import (
     TOPICS,
     VIEWER_TOPICS,
     pose_stamped_layout,
-    schema_text,
     string_message,
     tf_message_layout,
 )
@@ -145,17 +143,6 @@ def test_urdf_matches_the_compiled_arm():
     assert float(joints["elbow"].find("origin").get("xyz").split()[0]) == plant.kin.l1
 
 
-def _reference(schema_name, messages):
-    buf = io.BytesIO()
-    writer = Writer(buf)
-    schema = writer.register_msgdef(schema_name, schema_text(schema_name))
-    for k, msg in enumerate(messages):
-        writer.write_message("/t", schema, msg, log_time=k)
-    writer.finish()
-    buf.seek(0)
-    return [m.data for _, _, m in make_reader(buf).iter_messages()]
-
-
 @pytest.mark.parametrize("pairs", [[("base", "upper_arm"), ("upper_arm", "forearm")], [("world", "x")], []])
 def test_tf_pose_and_string_messages_match_the_reference_encoder(pairs):
     rng = np.random.default_rng(len(pairs))
@@ -165,7 +152,7 @@ def test_tf_pose_and_string_messages_match_the_reference_encoder(pairs):
     for j in range(len(pairs)):
         cols.update({f"sec{j}": sec, f"nanosec{j}": nsec, f"translation{j}": t[:, j], f"rotation{j}": r[:, j]})
     ours = tf_message_layout(pairs).encode(**cols) if pairs else tf_message_layout(pairs).encode() * 3
-    ref = _reference(
+    ref = reference_bytes(
         TF_MESSAGE,
         [
             {
@@ -187,7 +174,7 @@ def test_tf_pose_and_string_messages_match_the_reference_encoder(pairs):
     assert ours == ref
     pos, ori = t[:, 0] if pairs else np.zeros((3, 3)), r[:, 0] if pairs else np.ones((3, 4))
     pose = pose_stamped_layout().encode(sec=sec, nanosec=nsec, position=pos, orientation=ori)
-    assert pose == _reference(
+    assert pose == reference_bytes(
         POSE_STAMPED,
         [
             {
@@ -200,7 +187,7 @@ def test_tf_pose_and_string_messages_match_the_reference_encoder(pairs):
             for k in range(3)
         ],
     )
-    assert [string_message("<robot é/>")] == _reference(STRING, [{"data": "<robot é/>"}])
+    assert [string_message("<robot é/>")] == reference_bytes(STRING, [{"data": "<robot é/>"}])
 
 
 def test_record_demos_rrd_shows_the_arm_the_reference_and_the_measured_path(tmp_path):
