@@ -80,6 +80,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, method):
 
 def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     out = tmp_path / "run"
+    before = signal.getsignal(signal.SIGTERM)  # SIG_DFL, or Ray's where an earlier test started Ray here
     timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGTERM))
     timer.start()
     try:
@@ -87,7 +88,7 @@ def test_sigterm_saves_a_resumable_checkpoint(tmp_path):
     finally:
         timer.cancel()
     assert code == EXIT_INTERRUPTED and 0 <= m["iterations"] < 10**6  # 0 when start-up is slow
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # handlers restored
+    assert signal.getsignal(signal.SIGTERM) == before  # handlers restored
     code, m2 = train(tiny_settings(out, max_iters=m["iterations"] + 3), resume=True)
     assert code == 0 and m2["iterations"] == m["iterations"] + 3
 
