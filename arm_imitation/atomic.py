@@ -24,6 +24,11 @@ def file_mode() -> int:
     return 0o666 & ~_umask()
 
 
+def folder_mode() -> int:
+    """Mode of a new folder under the current umask (what ``mkdir`` would give: 0o777 & ~umask)."""
+    return 0o777 & ~_umask()
+
+
 def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """Call ``write(stream)`` on a temp file next to ``path``, fsync, then ``os.replace`` it onto ``path``.
 

@@ -42,3 +42,33 @@ class DataShapeError(ArmImitationError, ValueError):
 
 class StabilityError(ArmImitationError, ValueError):
     """A matrix that must be Schur stable (or a pair that must be stabilizable) is not, or cannot be certified."""
+
+
+class UnsafePathError(ConfigError):
+    """A name or path that may not reach the file system: not a safe slug, too long, or leaving its root."""
+
+
+class OutputError(ConfigError):
+    """An output folder that cannot be used: a file, not writable, locked by another process, or holding
+    files this package did not write."""
+
+
+class ImplausibleDataError(McapReadError):
+    """A demonstration with physically impossible values; the message names the file, topic, step and bound."""
+
+
+class DatasetError(ArmImitationError, ValueError):
+    """A demo folder that is not a sound data set: an incomplete recording, a file name that disagrees with
+    its metadata, or a held-out demo that duplicates a training demo."""
+
+
+class TrainingDivergedError(ArmImitationError, RuntimeError):
+    """Training diverged (loss growth, held-out error far above the start) or changed nothing."""
+
+
+class PlantCheckError(ArmImitationError, RuntimeError):
+    """A strict evaluation whose plant-level stability check failed; ``metrics`` holds the full results."""
+
+    def __init__(self, message: str, metrics: dict | None = None) -> None:
+        super().__init__(message)
+        self.metrics = metrics

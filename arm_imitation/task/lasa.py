@@ -120,6 +120,10 @@ class LasaShape:
 
 
 def _unknown_message(name: str) -> str:
+    if len(str(name)) > 64:  # a hostile name: neither matched nor echoed in full
+        return (
+            f"unknown LASA shape {str(name)[:40]!r}... ({len(str(name))} characters); valid names: {', '.join(SHAPES)}"
+        )
     close = difflib.get_close_matches(str(name), SHAPES, n=3, cutoff=0.5)
     folded = [s for s in SHAPES if s.lower() == str(name).lower()]
     hint = folded or close
