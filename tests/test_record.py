@@ -29,7 +29,7 @@ def sshape(tmp_path_factory):
 
 def test_files_and_metadata(sshape):
     names = sorted(p.name for p in (sshape / "Sshape").iterdir())
-    assert names == sorted(["demo_2.mcap"] + [f"demo_2_{t}.mcap" for t in TAGS[1:]])
+    assert names == sorted([".recording.json", "demo_2.mcap"] + [f"demo_2_{t}.mcap" for t in TAGS[1:]])
     xml = build_xml(ArmConfig())
     for rec in read_demo_dir(sshape / "Sshape"):
         meta = rec.metadata

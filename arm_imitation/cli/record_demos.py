@@ -1,11 +1,14 @@
 """`record-demos`: track LASA shapes with the MuJoCo arm's computed-torque expert, write MCAP files.
 
 Output: ``<out>/<Shape>/demo_<k>.mcap`` (clean) and ``demo_<k>_<tag><j>.mcap`` (excitation episodes,
-see :mod:`arm_imitation.data.augment`); with ``--rrd PATH`` also a Rerun recording of the clean
-demos (the arm, the reference and the measured end-effector paths, torques and joints; ``--view``
-opens it in a desktop viewer where one can start). Every demo and start is checked for
-reachability before any simulation, so a bad mapping writes nothing. Exit codes: 0 ok,
-1 simulation/saturation failure, 2 bad input (unknown shape, unreachable mapping, invalid option).
+see :mod:`arm_imitation.data.augment`), and ``<out>/<Shape>/.recording.json``, the manifest of what
+the recording wrote and whether it completed (:mod:`arm_imitation.data.manifest`); with ``--rrd
+PATH`` also a Rerun recording of the clean demos (the arm, the reference and the measured
+end-effector paths, torques and joints; ``--view`` opens it in a desktop viewer where one can
+start). Every demo and start is checked for reachability, and --out for writability, before any
+simulation, so a bad mapping or folder writes nothing. Exit codes: 0 ok, 1 simulation/saturation
+failure, 2 bad input (unknown shape, unreachable mapping, invalid option, unusable --out, files in
+the way that the recordings did not write), 130 interrupted (the folder stays marked incomplete).
 """
 
 from __future__ import annotations
@@ -20,8 +23,12 @@ from arm_imitation.cli.common import run_command
 from arm_imitation.cli.options import HelpFormatter
 from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
+from arm_imitation.paths import check_output_dir, check_replaceable_json
 from arm_imitation.sim.arm import VARIANTS
 from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
+
+SUMMARY_KEYS = ("wall_time_s", "config", "shapes", "episodes", "argv")
+"""What a --summary-json file holds (an existing file without them is not replaced)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -134,15 +141,19 @@ def _selection(args: argparse.Namespace) -> tuple[list[str], list[int]]:
 
 def _record(args: argparse.Namespace) -> int:
     from arm_imitation.atomic import atomic_write_json
-    from arm_imitation.data.recording import record, remove_stale
+    from arm_imitation.data.recording import record
     from arm_imitation.data.summary import format_table, summarize, worst_clean
 
     cfg = config_from_args(args)
     shapes, demos = _selection(args)
+    check_output_dir(args.out)
+    if args.summary_json:
+        check_replaceable_json(args.summary_json, SUMMARY_KEYS, "--summary-json")
+        check_output_dir(args.summary_json.parent, "--summary-json")
     start = time.perf_counter()
-    rows = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress, args.address)
+    done = record(cfg, shapes, demos, args.out, args.workers, not args.no_progress, args.address)
     wall = time.perf_counter() - start
-    stale = remove_stale(args.out, shapes, demos, rows)
+    rows, stale = done.rows, done.removed
     table = summarize(rows)
     print(format_table(table, cfg.arm.torque_limits))
     w = worst_clean(rows)

@@ -7,6 +7,7 @@ episodes with the computed-torque expert and writes ``<out>/<Shape>/demo_<k>[_<t
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -99,6 +100,15 @@ def episode_file(out: Path, shape: str, k: int, tag: str) -> Path:
     """``out/<shape>/demo_<k>.mcap`` for the clean demo, ``demo_<k>_<tag>.mcap`` otherwise."""
     name = f"demo_{k}.mcap" if tag == "clean" else f"demo_{k}_{tag}.mcap"
     return Path(out) / shape / name
+
+
+_EPISODE_NAME = re.compile(r"demo_(0|[1-9][0-9]{0,5})(?:_([a-z]+[0-9]+))?\.mcap")
+
+
+def parse_episode_file(name: str) -> tuple[int, str] | None:
+    """(demo index, episode tag) of a file name made by :func:`episode_file`, or None."""
+    m = _EPISODE_NAME.fullmatch(name)
+    return None if m is None else (int(m.group(1)), m.group(2) or "clean")
 
 
 class DemoRecorder:

@@ -1,19 +1,33 @@
 """Record demonstrations: plan every (shape, demo) first, then simulate and write them (sweep tasks).
 
-``record(cfg, shapes, demos, out)`` is what ``record-demos`` runs; ``remove_stale`` deletes the
-episode files of the recorded demos that this recording did not write.
+``record(cfg, shapes, demos, out)`` is what ``record-demos`` runs. Each shape folder carries a
+recording manifest (:mod:`arm_imitation.data.manifest`): marked "recording" before the first file
+is written and "complete" after the last, when the episode files of the recorded demos that this
+recording did not write, and that an earlier recording did, are removed as stale. Files the
+recordings did not write are never replaced or removed; a recording that fails or is interrupted
+leaves its folders marked incomplete, which training refuses.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, plan_demo
+from arm_imitation.data import manifest
+from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, episode_file, plan_demo
 from arm_imitation.errors import SimulationError, TorqueSaturationError
 from arm_imitation.sweep.runner import RunnerConfig, Task, run
 from arm_imitation.sweep.store import job_key
 from arm_imitation.task.lasa import SHAPES
+
+
+@dataclass
+class Recording:
+    """rows: stats of every written file (shape, demo, clean first); removed: stale files removed."""
+
+    rows: list[EpisodeStats] = field(default_factory=list)
+    removed: list[Path] = field(default_factory=list)
 
 
 def record_demo(cfg: RecordConfig, xml: str, shape: str, k: int, out: str) -> list[EpisodeStats]:
@@ -29,11 +43,15 @@ def record(
     workers: int = 1,
     progress: bool = True,
     address: str | None = None,
-) -> list[EpisodeStats]:
+) -> Recording:
     """Check every (shape, demo), then record them (in this process for one worker and no cluster,
-    else as Ray tasks on a local Ray with ``workers`` CPUs or on the cluster at ``address``); stats
-    of every file. SimulationError if any demo failed (the others are still written)."""
+    else as Ray tasks on a local Ray with ``workers`` CPUs or on the cluster at ``address``); see the
+    module docstring for the manifests. SimulationError if any demo failed (the others are still
+    written; the folders stay marked incomplete)."""
     plans = {(s, k): plan_demo(cfg, s, k) for s in shapes for k in demos}  # fails before writing
+    for s in shapes:
+        planned = [episode_file(out, s, k, tag).name for k in demos for tag in cfg.augment.tags()]
+        manifest.begin(Path(out) / s, s, planned, demos)
     order = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
     xml = DemoRecorder(cfg).plant.xml
     tasks = [Task(job_key([s, k]), record_demo, (cfg, xml, s, k, str(out)), f"{s} demo {k}") for s, k in order]
@@ -51,7 +69,11 @@ def record(
     if bad:
         raise _failure(bad[0].error, [o.task.label for o in bad])
     rows = [row for o in outcomes for row in o.value]
-    return sorted(rows, key=lambda r: (SHAPES.index(r.shape), r.demo_index, r.tag != "clean", r.tag))
+    done = Recording(sorted(rows, key=lambda r: (SHAPES.index(r.shape), r.demo_index, r.tag != "clean", r.tag)))
+    for s in shapes:
+        written = [Path(r.file).name for r in done.rows if r.shape == s]
+        done.removed += manifest.finish(Path(out) / s, written, demos)
+    return done
 
 
 def _failure(text: str, labels: list[str]) -> Exception:
@@ -59,22 +81,3 @@ def _failure(text: str, labels: list[str]) -> Exception:
     last = text.strip().splitlines()[-1]
     cls = TorqueSaturationError if last.startswith("arm_imitation.errors.TorqueSaturationError") else SimulationError
     return cls(f"recording failed for {', '.join(labels)}: {last}")
-
-
-def remove_stale(out: Path, shapes: list[str], demos: list[int], rows: list[EpisodeStats]) -> list[Path]:
-    """Delete episode files of the recorded (shape, demo) pairs that this run did not write.
-
-    E.g. ``demo_3_noise1.mcap`` left by an earlier run with more augmentation: a folder mixing runs
-    with other settings would be a silently inconsistent dataset. Other demos' files are kept.
-    """
-    written = {Path(r.file).resolve() for r in rows}
-    candidates = [
-        p
-        for s in shapes
-        for k in demos
-        for p in sorted([*(out / s).glob(f"demo_{k}.mcap"), *(out / s).glob(f"demo_{k}_*.mcap")])
-    ]
-    stale = [p for p in candidates if p.resolve() not in written]
-    for path in stale:
-        path.unlink()
-    return stale

@@ -251,18 +251,30 @@ def resolve_holdout(demos: list[int], holdout: tuple[int, ...] | None) -> tuple[
     return chosen
 
 
-def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, fingerprint: str = "") -> DemoData:
-    """DemoData from a list of DemoRecord (one shape, one arm)."""
+def build_dataset(
+    records,
+    cfg: DatasetConfig,
+    files: list[dict] | None = None,
+    fingerprint: str = "",
+    sources: list[str] | None = None,
+) -> DemoData:
+    """DemoData from a list of DemoRecord (one shape, one arm), checked by
+    :mod:`arm_imitation.learn.dataset_checks`; ``sources``: the records' file names
+    (then also checked against their metadata), else they are named by demo and episode."""
+    from arm_imitation.learn.dataset_checks import check_metadata, check_records
+
     if not records:
         raise McapReadError("no demonstrations given")
+    names = sources or [f"demo {r.metadata.get('demo_index')} {r.metadata.get('episode', 'clean')}" for r in records]
+    check_metadata(records, names)
     xmls = {r.mjcf_xml for r in records}
     if len(xmls) != 1:
         raise McapReadError(f"the demos carry {len(xmls)} different MJCF models; one arm per run")
-    names = [f"demo {r.metadata.get('demo_index')} {r.metadata.get('episode', 'clean')}" for r in records]
     facts = _check_same_plant([plant_facts(r.metadata) for r in records], names)
     plant = Plant.from_demo(xmls.pop(), records[0].metadata)
     record = plant_record(plant, facts)
     holdout = resolve_holdout([int(r.metadata["demo_index"]) for r in records], cfg.holdout)
+    check_records(records, names, plant, holdout, file_names=sources is not None)
     train_recs = [r for r in records if int(r.metadata["demo_index"]) not in holdout]
     held_recs = [r for r in records if int(r.metadata["demo_index"]) in holdout]
     train_eps = [_episode(r, record, cfg.state) for r in train_recs]
@@ -288,13 +300,18 @@ def build_dataset(records, cfg: DatasetConfig, files: list[dict] | None = None, 
 
 
 def load_dataset(demo_dir: str | Path, cfg: DatasetConfig) -> DemoData:
-    """Read DIR/*.mcap through the project's reader and build the dataset."""
-    from arm_imitation.data.writer import read_demo_dir
+    """Read DIR/demo_*.mcap through the project's reader and build the dataset; a folder whose
+    recording manifest says it is incomplete, or does not vouch for its files, is refused."""
+    from arm_imitation.data.manifest import check_folder
+    from arm_imitation.data.writer import demo_paths, read_demo
 
     demo_dir = Path(demo_dir)
     if not demo_dir.is_dir():
         raise ConfigError(f"demo directory {str(demo_dir)!r} does not exist")
     files, fingerprint = file_hashes(demo_dir)
-    if not files:
+    paths = demo_paths(demo_dir)
+    if not files or not paths:
         raise ConfigError(f"no demo_*.mcap files in {str(demo_dir)!r}")
-    return build_dataset(read_demo_dir(demo_dir), cfg, files, fingerprint)
+    check_folder(demo_dir, files)
+    records = [read_demo(p) for p in paths]
+    return build_dataset(records, cfg, files, fingerprint, sources=[p.name for p in paths])

@@ -1,0 +1,132 @@
+"""Recording keeps a manifest and never removes or replaces a file it did not write; training refuses
+incomplete, tampered or leaking demo folders; Ctrl-C and kill -9 leave a recognisable state."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hostile_fixtures import clean_demos, rewrite
+from train_fixtures import SHAPE
+
+from arm_imitation.cli.record_demos import main as record_main
+from arm_imitation.data.manifest import MANIFEST
+from arm_imitation.errors import DatasetError
+from arm_imitation.learn.dataset import DatasetConfig, load_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=str(REPO), MUJOCO_GL="egl", RERUN_TELEMETRY_ENABLED="false")
+
+
+def _record(out, *extra) -> int:
+    return record_main(["--shape", "Line", "--demo", "0", "--workers", "1", "--no-progress", "--out", str(out), *extra])
+
+
+def _manifest(folder: Path) -> dict:
+    return json.loads((folder / MANIFEST).read_text())
+
+
+def test_user_files_are_never_removed_or_replaced(tmp_path, capsys):
+    line = tmp_path / "Line"
+    line.mkdir()
+    (line / "demo_0_mine.mcap").write_bytes(b"user data")
+    assert _record(tmp_path, "--augment", "noise", "--n-noise", "1") == 0
+    assert (line / "demo_0_mine.mcap").read_bytes() == b"user data" and "0 stale removed" in capsys.readouterr().out
+    assert _manifest(line)["status"] == "complete" and set(_manifest(line)["files"]) == {
+        "demo_0.mcap",
+        "demo_0_noise0.mcap",
+    }
+    assert _record(tmp_path, "--augment", "none") == 0  # its own noise0 is stale now; the user's file is not
+    assert sorted(p.name for p in line.glob("*.mcap")) == ["demo_0.mcap", "demo_0_mine.mcap"]
+    (line / "demo_0.mcap").write_bytes(b"edited by hand")  # no longer what the recording wrote
+    assert _record(tmp_path, "--augment", "none") == 2
+    assert "did not write: ['demo_0.mcap']" in capsys.readouterr().err
+    assert (line / "demo_0.mcap").read_bytes() == b"edited by hand"
+    (tmp_path / "notes.json").write_text("mine")
+    assert _record(tmp_path / "other", "--augment", "none", "--summary-json", str(tmp_path / "notes.json")) == 2
+    assert "is not a file this command wrote" in capsys.readouterr().err
+    assert (tmp_path / "notes.json").read_text() == "mine" and not (tmp_path / "other").exists()
+
+
+def test_a_folder_recorded_before_manifests_is_adopted(tmp_path, capsys):
+    assert _record(tmp_path, "--augment", "noise", "--n-noise", "1") == 0
+    (tmp_path / "Line" / MANIFEST).unlink()
+    assert _record(tmp_path, "--augment", "none") == 0
+    assert "1 stale removed" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "Line").glob("*.mcap")) == ["demo_0.mcap"]
+
+
+def test_training_refuses_tampered_or_leaking_folders(tmp_path):
+    for name, edit, match in (
+        (
+            "dup",
+            lambda d: rewrite(d / "demo_0.mcap", d / "demo_2.mcap", meta={"demo_index": 2}),
+            "is a copy of training",
+        ),
+        ("name", lambda d: (d / "demo_1.mcap").rename(d / "demo_5.mcap"), "name says demo 5 'clean' but its metadata"),
+        ("tag", lambda d: shutil.copy(d / "demo_1.mcap", d / "demo_1_noise0.mcap"), "demo 1 'noise0'"),
+    ):
+        demos = clean_demos(tmp_path / name)
+        edit(demos)
+        with pytest.raises(DatasetError, match=match):
+            load_dataset(demos, DatasetConfig())
+
+
+def test_files_added_after_a_recording_are_refused(tmp_path):
+    assert _record(tmp_path, "--augment", "none", "--demo", "1", "--demo", "2") == 0
+    load_dataset(tmp_path / "Line", DatasetConfig())  # the recording itself trains
+    shutil.copy(tmp_path / "Line" / "demo_1.mcap", tmp_path / "Line" / "demo_1_perturb0.mcap")
+    with pytest.raises(DatasetError, match=r"\['demo_1_perturb0.mcap'\] were not written by the recording"):
+        load_dataset(tmp_path / "Line", DatasetConfig())
+
+
+def _start(args: list[str], cwd: Path) -> subprocess.Popen:
+    """The command in its own process group, as a terminal runs it (Ctrl-C reaches the whole group)."""
+    cmd = [sys.executable, "-m", *args]
+    pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(cmd, env=ENV, cwd=cwd, start_new_session=True, **pipes)
+
+
+def _wait_for_files(folder: Path, proc: subprocess.Popen, n: int = 1) -> None:
+    deadline = time.monotonic() + 90
+    while len(list(folder.glob("demo_*.mcap"))) < n and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.poll() is None, proc.communicate()[1][-2000:]
+
+
+def test_kill_9_stops_the_workers_and_training_refuses_the_folder(tmp_path):
+    folder = tmp_path / SHAPE
+    args = ["arm_imitation.cli.record_demos", "--shape", SHAPE, "--workers", "2", "--no-progress", "--out", "."]
+    proc = _start(args, tmp_path)
+    _wait_for_files(folder, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    files = sorted(p.name for p in folder.glob("demo_*.mcap"))
+    time.sleep(1.0)
+    assert sorted(p.name for p in folder.glob("demo_*.mcap")) == files  # the workers died with their parent
+    assert not list(folder.glob(".*.tmp"))  # and removed the temp file of the write they were in
+    assert 0 < len(files) < 49 and _manifest(folder)["status"] == "recording"
+    with pytest.raises(DatasetError, match="did not complete"):
+        load_dataset(folder, DatasetConfig())
+
+
+def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
+    args = ["arm_imitation.cli.record_demos", "--shape", "Line", "--workers", "2", "--no-progress", "--out", "."]
+    proc = _start(args, tmp_path)
+    _wait_for_files(tmp_path / "Line", proc)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the parent and its workers
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
+    assert _manifest(tmp_path / "Line")["status"] == "recording"
+    proc = _start(["arm_imitation.cli.train_policy", "--demos", str(tmp_path), "--shape", "Line"], tmp_path)
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
