@@ -62,7 +62,7 @@ def test_pickle_in_place_of_weights_is_refused(tmp_path):
     path.write_bytes(pickle.dumps({"x": 1}))
     cfg = json.loads((tmp_path / ck.CONFIG_FILE).read_text())
     cfg["weights_sha256"] = ck.sha256_bytes(path.read_bytes())  # even with a matching hash
-    (tmp_path / ck.CONFIG_FILE).write_text(json.dumps(cfg))
+    (tmp_path / ck.CONFIG_FILE).write_text(json.dumps(ck.seal(cfg)))
     with pytest.raises(CheckpointError, match="not a valid safetensors"):
         ck.load_policy_files(tmp_path)
 
@@ -77,7 +77,8 @@ def test_mismatched_configs_are_refused(tmp_path):
     (tmp_path / ck.CONFIG_FILE).write_text(json.dumps(dict(cfg, schema_version=99)))
     with pytest.raises(CheckpointError, match="schema version 99 is not supported"):
         ck.load_policy_files(tmp_path)
-    (tmp_path / ck.CONFIG_FILE).write_text(json.dumps(dict(cfg, tensors={"other": {"shape": [1], "dtype": "float64"}})))
+    other = ck.seal(dict(cfg, tensors={"other": {"shape": [1], "dtype": "float64"}}))
+    (tmp_path / ck.CONFIG_FILE).write_text(json.dumps(other))
     with pytest.raises(CheckpointError, match="tensor names/shapes differ"):
         ck.load_policy_files(tmp_path)
     (tmp_path / ck.CONFIG_FILE).write_text("{not json")

@@ -13,7 +13,7 @@ from train_fixtures import SHAPE, tiny_demos, trained_run
 
 from arm_imitation.errors import CheckpointError, DataShapeError
 from arm_imitation.learn import policies
-from arm_imitation.learn.checkpoint import load_policy_files
+from arm_imitation.learn.checkpoint import load_policy_files, seal
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset
 from arm_imitation.learn.deploy import load_policy
 
@@ -114,7 +114,7 @@ def test_bad_inputs_and_mismatches_are_refused(tmp_path):
     shutil.copytree(path, bad)
     cfg = json.loads((bad / "config.json").read_text())
     cfg["model"]["n_z"] = cfg["model"]["n_z"] + 1  # config no longer describes the weights
-    (bad / "config.json").write_text(json.dumps(cfg))
+    (bad / "config.json").write_text(json.dumps(seal(cfg)))
     with pytest.raises(CheckpointError, match="do not rebuild"):
         load_policy(bad)
 
@@ -126,5 +126,5 @@ def test_foreign_certificate_is_refused(tmp_path):
     cert = json.loads((bad / "certificate.json").read_text())
     cert["K"][0][0] += 1e-3
     (bad / "certificate.json").write_text(json.dumps(cert))
-    with pytest.raises(CheckpointError, match="does not belong to this checkpoint"):
+    with pytest.raises(CheckpointError, match="does not belong to this checkpoint.*K differs"):
         load_policy(bad)

@@ -2,16 +2,21 @@
 
 Exit codes: 0 done; 2 bad input or configuration (any :class:`~arm_imitation.errors.ArmImitationError`
 not listed as a failure); 1 a failure of the work itself (the command's ``failures``) or of the file
-system (OSError).
+system (OSError); 130 interrupted (Ctrl-C outside the parts that handle it themselves: the
+command's own writes are atomic, so an interruption leaves no half-written file).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable
 
+from arm_imitation.cli import _interrupted_at_start
 from arm_imitation.errors import ArmImitationError
+
+EXIT_INTERRUPTED = 130
 
 
 def run_command(
@@ -22,6 +27,8 @@ def run_command(
 ) -> int:
     """Parse ``argv`` with ``parser`` and return ``body(args)``; ``failures``: (exception type, what
     failed) pairs reported with exit code 1, checked before the generic bad-input case."""
+    if signal.getsignal(signal.SIGINT) is _interrupted_at_start:  # start-up is over: Ctrl-C raises again
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help or a usage error (argparse lists the valid choices)
@@ -40,3 +47,6 @@ def run_command(
     except OSError as exc:
         print(f"{prog}: cannot read/write: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted (every file is written atomically: none is left half-written)", file=sys.stderr)
+        return EXIT_INTERRUPTED

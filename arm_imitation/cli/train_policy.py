@@ -2,9 +2,10 @@
 
 Writes to --out (default runs/<shape>_<method>[_<alpha>]_s<seed>): policy.safetensors, config.json,
 metrics.json, certificate.json (M2), settings.json (every setting of the run: ``--config`` it to
-train it again), loss.png, and resume.safetensors/resume.json. Exit codes: 0 done (converged or
-budget spent), 130 interrupted (Ctrl-C / SIGTERM; resumable with --resume), 2 bad input or
-configuration, 1 training failure (non-finite loss).
+train it again), loss.png, and resume.safetensors/resume.json, committed as one set under a lock.
+Exit codes: 0 done (converged or budget spent), 130 interrupted (Ctrl-C / SIGTERM; resumable with
+--resume), 2 bad input or configuration (also an unusable or locked --out), 1 training failure
+(non-finite loss, divergence, or no parameter change: nothing is written).
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from pathlib import Path
 
 from arm_imitation.cli.common import run_command
 from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
-from arm_imitation.errors import ConfigError
+from arm_imitation.errors import ConfigError, TrainingDivergedError
 from arm_imitation.learn.config import TrainSettings
+from arm_imitation.paths import check_path
+from arm_imitation.task.lasa import check_shape_name
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--demos", type=Path, help="DIR/<Shape> with demo_*.mcap, or DIR with --shape (or demo_dir in --config)"
     )
-    p.add_argument("--shape", help="shape folder inside --demos")
+    p.add_argument("--shape", help="shape folder inside --demos (a LASA shape name)")
     add_settings(p, TrainSettings)
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
@@ -40,7 +43,8 @@ def settings_from_args(args: argparse.Namespace) -> TrainSettings:
     """TrainSettings of the defaults, the --config file and the options given, in that order."""
     values = config_file(args)
     if args.demos is not None:
-        values["demo_dir"] = str(args.demos / args.shape if args.shape else args.demos)
+        demos = check_path(args.demos, "--demos")
+        values["demo_dir"] = str(demos / check_shape_name(args.shape) if args.shape else demos)
     elif args.shape:
         raise ConfigError("--shape needs --demos DIR")
     if "demo_dir" not in values:
@@ -67,7 +71,8 @@ def _train(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `train-policy`; returns the process exit code."""
-    return run_command(build_parser(), argv, _train, failures=((FloatingPointError, "training failed"),))
+    failures = (((FloatingPointError, TrainingDivergedError), "training failed"),)
+    return run_command(build_parser(), argv, _train, failures=failures)
 
 
 if __name__ == "__main__":

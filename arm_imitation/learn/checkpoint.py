@@ -4,8 +4,11 @@ A run directory holds
 
 * ``policy.safetensors`` — the trained model's tensors (float64);
 * ``config.json`` — everything needed to rebuild the model and to refuse a mismatched load: schema
-  version, method, α, state space, dims, hyper-parameters, normalisation, data fingerprint, and the
-  SHA-256 of ``policy.safetensors`` plus the name/shape/dtype of every tensor in it;
+  version, method, α, state space, dims, hyper-parameters, normalisation, data fingerprint, the
+  SHA-256 of ``policy.safetensors`` plus the name/shape/dtype of every tensor in it, and
+  ``config_sha256``, the SHA-256 of the config itself (:func:`config_digest`), so a hand edit such as
+  ``x_scale = [0, 0, 0, 0]`` is refused. A config.json without that digest (written before configs
+  carried it) is refused too, with a message saying so: retrain such a run;
 * ``resume.safetensors`` + ``resume.json`` — model, optimizer and RNG state to continue training.
 
 Every write is atomic (temp file in the same directory + ``os.replace``).
@@ -57,12 +60,16 @@ def _read(path: Path, what: str) -> bytes:
 
 
 def read_json(path: str | Path, what: str = "checkpoint config") -> dict:
-    """Parse a JSON file, turning every failure into CheckpointError naming the file."""
+    """Parse a JSON file, turning every failure (also nesting too deep to parse) into CheckpointError
+    naming the file."""
     path = Path(path)
+    data = _read(path, what)
     try:
-        obj = json.loads(_read(path, what))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        obj = json.loads(data)
+    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
         raise CheckpointError(f"{what} {path} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise CheckpointError(f"{what} {path} is nested too deeply to be a {what}") from None
     if not isinstance(obj, dict):
         raise CheckpointError(f"{what} {path} must hold a JSON object")
     return obj
@@ -85,8 +92,42 @@ def _tensors_checked(path: Path, expected_sha: str, expected_manifest: dict | No
     return tensors
 
 
+DIGEST_KEY = "config_sha256"
+
+
+def config_digest(config: dict) -> str:
+    """SHA-256 of ``config`` without its DIGEST_KEY, as canonical JSON (sorted keys, no spaces, no NaN);
+    CheckpointError for a config that JSON cannot hold exactly (NaN, infinity, nesting too deep)."""
+    body = {k: v for k, v in config.items() if k != DIGEST_KEY}
+    try:
+        text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (ValueError, TypeError, RecursionError) as exc:
+        raise CheckpointError(f"config cannot be digested: {type(exc).__name__}: {exc}") from None
+    return sha256_bytes(text.encode())
+
+
+def seal(config: dict) -> dict:
+    """``config`` with its DIGEST_KEY set (what save_policy writes)."""
+    return dict(config, **{DIGEST_KEY: config_digest(config)})
+
+
+def _check_digest(run_dir: Path, cfg: dict) -> None:
+    stored = cfg.get(DIGEST_KEY)
+    if stored is None:
+        raise CheckpointError(
+            f"{run_dir / CONFIG_FILE} carries no {DIGEST_KEY}: it was written before configs carried their "
+            "own digest (or the field was removed); retrain the run"
+        )
+    if stored != config_digest(cfg):
+        raise CheckpointError(
+            f"{run_dir / CONFIG_FILE} was edited or corrupted: its content does not match its {DIGEST_KEY}; "
+            "refusing to load it"
+        )
+
+
 def save_policy(run_dir: str | Path, tensors: dict[str, torch.Tensor], config: dict) -> dict:
-    """Write policy.safetensors then config.json (with schema, SHA-256 and manifest); returns the config."""
+    """Write policy.safetensors then config.json (with schema, SHA-256, manifest and the config's own
+    digest); returns the config."""
     run_dir = Path(run_dir)
     data = tensors_to_bytes(tensors)
     atomic_write_bytes(run_dir / WEIGHTS_FILE, data)
@@ -98,6 +139,7 @@ def save_policy(run_dir: str | Path, tensors: dict[str, torch.Tensor], config: d
         weights_sha256=sha256_bytes(data),
         tensors=manifest(tensors),
     )
+    full = seal(full)
     atomic_write_json(run_dir / CONFIG_FILE, full)
     return full
 
@@ -120,8 +162,9 @@ def load_policy_files(run_dir: str | Path, expected: dict | None = None) -> tupl
     """(config, tensors) of a run directory, verified.
 
     Refuses (CheckpointError, with the reason) a missing file, another schema version or kind, a
-    weights file whose SHA-256 or tensor manifest differs from config.json, and any key of
-    ``expected`` (nested dict) whose value differs from the saved config.
+    config whose own digest is missing or differs, a weights file whose SHA-256 or tensor manifest
+    differs from config.json, and any key of ``expected`` (nested dict) whose value differs from the
+    saved config.
     """
     run_dir = Path(run_dir)
     cfg = read_json(run_dir / CONFIG_FILE)
@@ -134,15 +177,16 @@ def load_policy_files(run_dir: str | Path, expected: dict | None = None) -> tupl
             f"{run_dir}: checkpoint schema version {cfg.get('schema_version')!r} is not "
             f"supported (this version reads {SCHEMA_VERSION}); retrain the policy"
         )
-    for key in ("weights_sha256", "tensors", "method"):
-        if key not in cfg:
-            raise CheckpointError(f"{run_dir / CONFIG_FILE} lacks {key!r}; the checkpoint is incomplete")
+    _check_digest(run_dir, cfg)
+    for key, kind in (("weights_sha256", str), ("tensors", dict), ("method", str), ("weights_file", str)):
+        if not isinstance(cfg.get(key, WEIGHTS_FILE if key == "weights_file" else None), kind):
+            raise CheckpointError(f"{run_dir / CONFIG_FILE}: {key!r} is missing or not a {kind.__name__}")
+    if cfg.get("weights_file", WEIGHTS_FILE) != WEIGHTS_FILE:
+        raise CheckpointError(f"{run_dir / CONFIG_FILE}: weights_file must be {WEIGHTS_FILE!r}")
     bad = config_mismatches(cfg, expected or {})
     if bad:
         raise CheckpointError(f"{run_dir}: checkpoint does not match what was asked for: " + "; ".join(bad))
-    tensors = _tensors_checked(
-        run_dir / cfg.get("weights_file", WEIGHTS_FILE), cfg["weights_sha256"], cfg["tensors"], "policy weights"
-    )
+    tensors = _tensors_checked(run_dir / WEIGHTS_FILE, cfg["weights_sha256"], cfg["tensors"], "policy weights")
     return cfg, tensors
 
 

@@ -100,25 +100,34 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
 
     expected: optional nested dict of config values that must match (e.g. {"method": "m2",
     "plant": {"variant": "vertical"}}); any difference raises CheckpointError listing it. The
-    weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
-    with the torch model on random states (refuse if they differ by > 1e-9 relative).
+    config's own digest, its fields (:func:`~arm_imitation.learn.config.run_config_problems`), and
+    the weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
+    with the torch model on random states (refuse if they differ by > 1e-9 relative). An M2 run's
+    certificate.json is required and recomputed from the weights: any stored number, matrix or the
+    certified flag that disagrees is refused (CheckpointError listing each).
     """
     from arm_imitation.learn import policies
     from arm_imitation.learn.checkpoint import load_policy_files, read_json
+    from arm_imitation.learn.config import run_config_problems
+    from arm_imitation.learn.metrics import certificate_problems
 
     run_dir = Path(run_dir)
     config, tensors = load_policy_files(run_dir, expected)
+    bad = run_config_problems(config)
+    if bad:
+        raise CheckpointError(f"{run_dir / 'config.json'} has invalid fields: " + "; ".join(bad))
     model = policies.rebuild(config, tensors)
     fast = policies.kind(config["method"]).fast_policy(config, model)
     if verify:
         policies.verify_fast(config, model, fast)
     cert = None
-    if config["method"] == "m2" and (run_dir / "certificate.json").exists():
-        cert = read_json(run_dir / "certificate.json", "certificate")
-        K_cert = np.asarray(cert.get("K", []), dtype=np.float64)
-        if K_cert.shape != fast.K.shape or not np.allclose(K_cert, fast.K, rtol=1e-12, atol=1e-14):
+    if config["method"] == "m2":
+        path = run_dir / "certificate.json"
+        cert = read_json(path, "certificate")
+        bad = certificate_problems(cert, model)
+        if bad:
             raise CheckpointError(
-                f"{run_dir / 'certificate.json'} does not belong to this checkpoint (its K "
-                "differs from the weights' K); retrain or remove it"
+                f"{path} does not belong to this checkpoint or was edited (recomputed from the weights): "
+                + "; ".join(bad)
             )
     return Policy(config, fast, cert)

@@ -52,3 +52,69 @@ def certificate_json(model) -> dict:
     rec["coordinates"] = "normalised lifted state z = phi(x / x_scale); v in units of u / u_scale"
     rec["lyapunov_equation"] = "P - A_CL^T P A_CL = I"
     return rec
+
+
+CERTIFICATE_NUMBERS = (
+    "spectral_radius",
+    "spectral_radius_open_loop",
+    "P_min_eig",
+    "decrease_min_eig",
+    "gain_residual",
+    "gain_residual_relative",
+    "A_plus_BK_minus_A_CL_norm",
+)
+CERTIFICATE_MATRICES = ("A", "B", "K", "A_CL", "P")
+
+
+def _as_array(value) -> np.ndarray | None:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return arr if arr.ndim == 2 and np.all(np.isfinite(arr)) else None
+
+
+def _stored_residuals(stored: dict) -> list[str]:
+    """Re-derive from the stored matrices: ‖A + BK − A_CL‖₂ and ‖P − A_CLᵀ P A_CL − I‖₂ (relative)."""
+    A, B, K, A_cl, P = (_as_array(stored.get(k)) for k in CERTIFICATE_MATRICES)
+    out = []
+    try:
+        if A is not None and B is not None and K is not None and A_cl is not None:
+            if np.linalg.norm(A + B @ K - A_cl, 2) > 1e-8 * (1.0 + np.linalg.norm(A_cl, 2)):
+                out.append("its A + BK differs from its A_CL")
+        if P is not None and A_cl is not None:
+            lyap = P - A_cl.T @ P @ A_cl - np.eye(len(P))
+            if np.linalg.norm(lyap, 2) > 1e-6 * (1.0 + np.linalg.norm(P, 2)):
+                out.append("its P does not solve P − A_CLᵀ P A_CL = I")
+    except ValueError:
+        out.append("its matrices have inconsistent shapes")
+    return out
+
+
+def certificate_problems(stored: dict, model) -> list[str]:
+    """Every way certificate.json ``stored`` differs from the certificate recomputed from ``model``
+    (spectral radii, λmin, residuals, matrices, the certified flag), plus the residuals re-derived
+    from the stored matrices themselves; [] when it is the model's certificate."""
+    fresh = certificate_json(model)
+    out = []
+    for key in CERTIFICATE_NUMBERS:
+        want, got = fresh.get(key), stored.get(key)
+        if want is None or got is None:
+            if want is not got:
+                out.append(f"{key}: stored {got!r}, recomputed {want!r}")
+            continue
+        ok = (
+            isinstance(got, (int, float)) and not isinstance(got, bool) and np.isclose(got, want, rtol=1e-9, atol=1e-12)
+        )
+        if not ok:
+            out.append(f"{key}: stored {got!r}, recomputed {want!r}")
+    for key in CERTIFICATE_MATRICES:
+        want, got = fresh.get(key), _as_array(stored.get(key))
+        if want is None and stored.get(key) is None:
+            continue
+        want = np.asarray(want, dtype=np.float64) if want is not None else None
+        if want is None or got is None or got.shape != want.shape or not np.allclose(got, want, rtol=1e-9, atol=1e-12):
+            out.append(f"{key} differs from the weights' {key}")
+    if stored.get("certified") is not fresh["certified"]:
+        out.append(f"certified: stored {stored.get('certified')!r}, recomputed {fresh['certified']!r}")
+    return out + _stored_residuals(stored)

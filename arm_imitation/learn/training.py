@@ -4,7 +4,9 @@
 ``runs/<shape>_<method>[_<alpha>]_s<seed>``): settings.json (the settings, demo folder resolved:
 ``train-policy --config`` of it trains the run again), policy.safetensors, config.json,
 metrics.json, certificate.json (M2), loss.png (unless ``settings.plots`` is off) and
-resume.safetensors/resume.json.
+resume.safetensors/resume.json, committed together under a lock
+(:class:`arm_imitation.rundir.RunCommit`): the output folder is checked before any work, and a run
+that diverged or changed nothing (:mod:`arm_imitation.learn.health`) is not written at all.
 """
 
 from __future__ import annotations
@@ -19,10 +21,8 @@ from arm_imitation import __version__
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.koopman.fit import LoopState, run
-from arm_imitation.learn import policies
+from arm_imitation.learn import health, policies
 from arm_imitation.learn.checkpoint import (
-    CONFIG_FILE,
-    RESUME_FILE,
     config_mismatches,
     load_resume,
     save_policy,
@@ -32,20 +32,18 @@ from arm_imitation.learn.config import TrainSettings, make_run_config, resume_ke
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
+from arm_imitation.paths import check_output_dir, check_slug, inside
+from arm_imitation.rundir import RunCommit
 from arm_imitation.settings import settings_to_dict
 
 EXIT_INTERRUPTED = 130
+RUNS_ROOT = Path("runs")
+"""Where runs go without ``--out``."""
 
 
-def _prepare_out(out: Path, resume: bool, overwrite: bool) -> None:
-    existing = (out / CONFIG_FILE).exists() or (out / RESUME_FILE).exists()
-    if resume and overwrite:
-        raise ConfigError("--resume and --overwrite exclude each other")
-    if resume and not (out / RESUME_FILE).exists():
-        raise ConfigError(f"--resume: no resumable run in {out} (missing {RESUME_FILE})")
-    if existing and not (resume or overwrite):
-        raise ConfigError(f"{out} already holds a run; pass --resume to continue it or --overwrite to replace it")
-    out.mkdir(parents=True, exist_ok=True)
+def default_run_dir(settings: TrainSettings, shape: str) -> Path:
+    """``runs/<name>``, the name a checked slug that stays under ``runs/``."""
+    return inside(RUNS_ROOT, RUNS_ROOT / check_slug(settings.default_name(shape), "run name"), "run directory")
 
 
 def _write_outputs(out: Path, config: dict, model, data, state: LoopState, timing: dict) -> dict:
@@ -56,8 +54,6 @@ def _write_outputs(out: Path, config: dict, model, data, state: LoopState, timin
     save_policy(out, tensors, config)
     if config["method"] == "m2":
         atomic_write_json(out / "certificate.json", certificate_json(model))
-    else:
-        (out / "certificate.json").unlink(missing_ok=True)  # stale, from an overwritten M2 run
     policy = load_policy(out)
     metrics = {
         "status": state.status,
@@ -76,7 +72,7 @@ def _write_outputs(out: Path, config: dict, model, data, state: LoopState, timin
     return metrics
 
 
-def _resume(out: Path, config: dict, model, opt) -> LoopState:
+def _resume(out: Path, config: dict, model, opt) -> tuple[LoopState, dict]:
     saved, tensors = load_resume(out)
     bad = config_mismatches(saved["config"], resume_key(config))
     if bad:
@@ -84,37 +80,52 @@ def _resume(out: Path, config: dict, model, opt) -> LoopState:
             f"cannot resume {out}: the run was started with other settings or data: " + "; ".join(bad)
         )
     restore(model, opt, tensors, saved["optimizer"])
-    return LoopState.from_dict(saved["loop"])
+    return LoopState.from_dict(saved["loop"]), saved.get("health") or {}
 
 
 def train(
     settings: TrainSettings, resume: bool = False, overwrite: bool = False, flag: StopFlag | None = None
 ) -> tuple[int, dict]:
-    """Train per ``settings``; returns (exit code, metrics). Raises ArmImitationError on bad input."""
+    """Train per ``settings``; returns (exit code, metrics). Raises ArmImitationError on bad input,
+    OutputError when the output folder cannot be used, TrainingDivergedError (nothing written)."""
     t0 = time.perf_counter()
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other")
+    check_output_dir(settings.out if settings.out is not None else RUNS_ROOT)  # before any work
     torch.set_num_threads(settings.threads)
     data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=settings.holdout))
-    out = settings.out or Path("runs") / settings.default_name(data.shape)
-    _prepare_out(out, resume, overwrite)
-    resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve(), out=out)
-    atomic_write_json(out / "settings.json", settings_to_dict(resolved))
+    out = settings.out or default_run_dir(settings, data.shape)
+    with RunCommit(out, "resume" if resume else "overwrite" if overwrite else "new") as commit:
+        return _train_into(commit, dataclasses.replace(settings, out=out), data, resume, flag, t0)
+
+
+def _train_into(commit: RunCommit, settings: TrainSettings, data, resume: bool, flag, t0: float) -> tuple[int, dict]:
+    """Fit, check, then write every run file into the commit's stage."""
     config = make_run_config(settings, data)
     kind = policies.kind(settings.method)
     torch.manual_seed(settings.seed)
     model = kind.build(config)
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
-    state = _resume(out, config, model, opt) if resume else LoopState()
+    state, saved = _resume(commit.out, config, model, opt) if resume else (LoopState(), {})
     batch = policies.expand(padded(data.train_episodes, data.norm), config["model"]["n_models"])
     if not resume and settings.init == "ls":
         kind.init_from_data(model, batch)
+    base = health.baseline(kind, model, data, state.step, saved)
     t_setup = time.perf_counter() - t0
     with interrupt_handlers(flag or StopFlag()) as stop:
         state = run(model, opt, kind.loss_fn(model, batch), state, settings.loop_config(), stop.is_set)
+    health.check(kind, model, data, base, state.step, state.history)
+    stage = commit.stage()
+    resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())
+    atomic_write_json(stage / "settings.json", settings_to_dict(resolved))
     tensors, opt_meta = snapshot(model, opt)
-    save_resume(out, tensors, {"config": resume_key(config), "optimizer": opt_meta, "loop": state.to_dict()})
-    metrics = _write_outputs(out, config, model, data, state, {"setup_s": t_setup, "threads": settings.threads})
+    record = {"initial_heldout_rmse_nm": base.heldout_rmse}
+    meta = {"config": resume_key(config), "optimizer": opt_meta, "loop": state.to_dict(), "health": record}
+    save_resume(stage, tensors, meta)
+    metrics = _write_outputs(stage, config, model, data, state, {"setup_s": t_setup, "threads": settings.threads})
     if settings.plots and state.history:
         from arm_imitation.viz.figures import loss_curves
 
-        atomic_write_bytes(out / "loss.png", loss_curves(state.history, f"{out.name}: {state.status}"))
+        title = f"{Path(settings.out).name}: {state.status}"
+        atomic_write_bytes(stage / "loss.png", loss_curves(state.history, title))
     return (EXIT_INTERRUPTED if state.status == "interrupted" else 0), metrics

@@ -57,7 +57,7 @@ def rebuild(config: dict, tensors: dict):
     try:
         model = build(config)
         model.load_state_dict(tensors, strict=True)
-    except (RuntimeError, TypeError, KeyError, ConfigError) as exc:
+    except (RuntimeError, TypeError, KeyError, ValueError, IndexError, OverflowError, MemoryError, ConfigError) as exc:
         raise CheckpointError(
             f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: {exc}"
         ) from None
