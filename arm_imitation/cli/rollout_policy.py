@@ -8,9 +8,13 @@ lock-step batch per held-out demo. Writes --out/metrics.json
 --out/comparison.json when several policy labels are given, --out/settings.json (every evaluation
 setting: ``--config`` it to evaluate again), --out/trajectories.png (end-effector paths per policy and
 scenario) and --out/scores.png (nse_task per scenario), and an .rrd (default --out/rollouts.rrd). An
---out that already holds metrics.json (or the .rrd) is refused unless --overwrite.
-Exit codes: 0 done, 2 bad input (missing run/demos, mismatched checkpoint, earlier evaluation in
---out), 1 I/O failure.
+--out that already holds metrics.json (or the .rrd) is refused unless --overwrite; --out is checked
+before any rollout, and is never a train-policy run directory (its metrics.json holds the training
+metrics: write the evaluation beside or below it, e.g. RUN/eval) nor replaces a metrics.json or
+comparison.json that is not an evaluation's, even with --overwrite.
+Exit codes: 0 done, 2 bad input (missing run/demos, mismatched or edited checkpoint, earlier
+evaluation in --out, unusable --out), 1 I/O failure, or with --strict a failed plant check (the
+metrics are written first).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 
 from arm_imitation.cli.common import run_command
 from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
-from arm_imitation.errors import CheckpointError, ConfigError
+from arm_imitation.errors import CheckpointError, ConfigError, OutputError, PlantCheckError
 from arm_imitation.eval.config import SCENARIOS, EvalConfig, ScenarioConfig
 from arm_imitation.eval.scoring import Criteria
 
@@ -110,7 +114,11 @@ def _observer(args: argparse.Namespace):
         return None
     mode = "spawn" if args.view else "connect" if args.connect else "serve" if args.serve else "save"
     kw = {"url": args.connect} if args.connect else {}
-    return RerunObserver(RerunConfig(mode=mode, path=_rrd_path(args), **kw))
+    observer = RerunObserver(RerunConfig(mode=mode, path=_rrd_path(args), **kw))
+    if mode == "serve" and observer.viewer_url:
+        url = observer.viewer_url
+        print(f"rollout-policy: serving the recording at {url} (connect a viewer: `rerun {url}`)")
+    return observer
 
 
 def _rrd_path(args: argparse.Namespace) -> Path:
@@ -118,7 +126,20 @@ def _rrd_path(args: argparse.Namespace) -> Path:
 
 
 def _check_out(args: argparse.Namespace) -> None:
-    """Refuse to replace an earlier evaluation (or recording) unless --overwrite."""
+    """--out: a writable folder, not a train-policy run directory, whose metrics.json / comparison.json
+    (if any) are an earlier evaluation's; refuse to replace that evaluation (or recording) unless
+    --overwrite."""
+    from arm_imitation.paths import check_output_dir, check_replaceable_json
+    from arm_imitation.rundir import is_run
+
+    out = check_output_dir(args.out)
+    if out.is_dir() and is_run(out):
+        raise OutputError(
+            f"--out {out} is a train-policy run directory: its metrics.json holds the training metrics; "
+            f"write the evaluation elsewhere, e.g. --out {out / 'eval'}"
+        )
+    check_replaceable_json(out / "metrics.json", ("policies", "scenarios", "aggregate"), "--out")
+    check_replaceable_json(out / "comparison.json", ("policies", "aggregate"), "--out")
     targets = (args.out / "metrics.json",) + (() if args.no_rrd else (_rrd_path(args),))
     taken = [p for p in targets if p.exists()]
     if taken and not args.overwrite:
@@ -158,15 +179,18 @@ def run(args: argparse.Namespace) -> dict:
     from arm_imitation.settings import settings_to_dict
 
     cfg = eval_config(args)
+    _check_out(args)
     missing = [str(r) for r in args.runs if not (r / "config.json").is_file()]
     if missing:
         raise CheckpointError(f"not train-policy run directories (no config.json): {missing}")
-    _check_out(args)
     observer = _observer(args)
     args.out.mkdir(parents=True, exist_ok=True)
     results: list = []
+    failure = None
     try:
         metrics = evaluate_runs(args.runs, args.demos, cfg, [observer] if observer else [], results)
+    except PlantCheckError as exc:  # strict: write everything first, then fail
+        metrics, failure = exc.metrics, exc
     finally:
         if observer is not None:
             observer.close()
@@ -182,6 +206,9 @@ def run(args: argparse.Namespace) -> dict:
         (args.out / "comparison.json").unlink(missing_ok=True)  # of the evaluation --overwrite replaced
     if not args.no_figures:
         _write_figures(args.out, metrics, results)
+    if failure is not None:
+        _print_table(metrics["aggregate"], metrics["plant_check"], metrics["policies"])
+        raise failure
     return metrics
 
 
@@ -210,7 +237,7 @@ def _rollout(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `rollout-policy`; returns the process exit code."""
-    return run_command(build_parser(), argv, _rollout)
+    return run_command(build_parser(), argv, _rollout, failures=((PlantCheckError, "strict"),))
 
 
 if __name__ == "__main__":

@@ -49,15 +49,19 @@ class ScenarioConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs)."""
+    """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs);
+    strict: a failed plant check raises :class:`~arm_imitation.errors.PlantCheckError` (needs the check)."""
 
     scenarios: tuple[str, ...] = option(SCENARIOS, f"scenarios to run, of {list(SCENARIOS)}", cli=False)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig, metadata={"cli": False})
     criteria: Criteria = field(default_factory=Criteria, metadata={"cli": False})
     threads: int = option(0, "MuJoCo batch threads (0: all CPUs)")
     plant_check: bool = option(True, "linearise the real closed loop at the goal (plant ρ)")
+    strict: bool = option(False, "a failed plant check is an error: exit 1, after the metrics are written")
 
     def __post_init__(self) -> None:
         bad = [s for s in self.scenarios if s not in SCENARIOS]
         if bad or not self.scenarios:
             raise ConfigError(f"unknown scenarios {bad or []}; valid: {list(SCENARIOS)}")
+        if self.strict and not self.plant_check:
+            raise ConfigError("strict evaluation needs the plant check (plant_check=True)")

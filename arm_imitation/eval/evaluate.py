@@ -2,8 +2,12 @@
 
 The logic behind `rollout-policy` (rollout_cli.py only parses options and prints). A run's held-out
 demos are the ``data.holdout`` indices of its config.json; each ``demo_<k>.mcap`` must have the
-SHA-256 the run recorded for it (else CheckpointError), and the policy refuses a demo whose shape,
-variant, goal, limits or control period differ from its training plant.
+SHA-256 the run recorded for it (else CheckpointError), must be physically plausible
+(:mod:`arm_imitation.data.plausibility`), and the policy refuses a demo whose shape, variant, goal,
+limits or control period differ from its training plant. Runs are grouped by label (method tag);
+runs that would share a label are reported one by one under their unique names, never pooled. With
+``EvalConfig.strict`` a failed plant check raises :class:`~arm_imitation.errors.PlantCheckError`
+(carrying the full metrics) once every run is evaluated.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from arm_imitation import __version__
-from arm_imitation.errors import CheckpointError, ConfigError
+from arm_imitation.errors import CheckpointError, ConfigError, PlantCheckError
 from arm_imitation.eval.config import EvalConfig  # noqa: F401  (re-exported API)
 from arm_imitation.eval.plant_check import plant_check
 from arm_imitation.eval.scenarios import DemoCase, build_batch, demo_case, describe
@@ -62,6 +66,7 @@ def demo_folder(config: dict, demos: Path | None) -> Path:
 
 def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     """Load and cross-check a run (CheckpointError / ConfigError / McapReadError on any mismatch)."""
+    from arm_imitation.data.plausibility import check_record
     from arm_imitation.data.writer import read_demo
     from arm_imitation.learn.dataset import file_hashes
     from arm_imitation.learn.deploy import load_policy
@@ -84,6 +89,7 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         plant = plant or Plant.from_demo(rec.mjcf_xml, rec.metadata)
         if rec.mjcf_xml != plant.xml:
             raise CheckpointError(f"held-out demos of {run_dir} carry different MJCF models")
+        check_record(rec, plant, str(folder / name))
         cases.append(demo_case(k, rec.q, rec.qd, plant))
     if plant is None:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
@@ -189,7 +195,8 @@ def evaluate_run(
 
 
 def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
-    """Group label per run (tag, plus shape/variant when runs differ) and a unique name per run."""
+    """Group label per run (tag, plus shape/variant when runs differ) and a unique name per run; runs
+    that share a label are labelled by their unique names instead, so no two runs are pooled."""
     plants = {(r.shape, r.variant) for r in runs}
     labels = [r.tag if len(plants) == 1 else f"{r.tag}@{r.shape}/{r.variant}" for r in runs]
     names, seen = [], set()
@@ -201,7 +208,8 @@ def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
             name = f"{base}_{i}"
         seen.add(name)
         names.append(name)
-    return labels, names
+    shared = {lab for lab in labels if labels.count(lab) > 1}
+    return [n if lab in shared else lab for lab, n in zip(labels, names)], names
 
 
 def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), results: list | None = None) -> dict:
@@ -224,7 +232,7 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), r
         for s, recs in scenarios.items()
     }
     dt = runs[0].plant.control_period
-    return {
+    metrics = {
         "version": __version__,
         "policies": policies,
         "scenarios": scenarios,
@@ -256,3 +264,11 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), r
             "physics_steps_per_s": physics / sim_wall if sim_wall else None,
         },
     }
+    failed = {k: c.get("rho_plant") for k, c in checks.items() if not c.get("passed")}
+    if cfg.strict and failed:
+        raise PlantCheckError(
+            f"plant check FAILED (the real closed loop is not stable at the goal, ρ_plant >= 1 or not "
+            f"computable): {failed}",
+            metrics,
+        )
+    return metrics

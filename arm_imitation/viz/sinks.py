@@ -216,12 +216,16 @@ def attach_sinks(rec: rr.RecordingStream, config: RerunConfig, tmp_path: Path) -
 
 
 def finalize_recording(rec: rr.RecordingStream, tmp: Path, path: Path, timeout: float) -> None:
-    """Drain the sinks, close the file (writes the RRD footer) and move it to ``path`` atomically."""
+    """Drain the sinks (at most ``timeout`` s), close the file (writes the RRD footer) and move it to
+    ``path`` atomically; a failed drain warns with the time actually waited."""
+    start = time.monotonic()
     try:
         rec.flush(timeout_sec=timeout)
     except Exception as exc:  # noqa: BLE001 - a stalled viewer must not cost us the file
+        waited = time.monotonic() - start
         warnings.warn(
-            f"Rerun sinks did not drain in {timeout} s ({exc}); the .rrd keeps what was written",
+            f"Rerun sinks did not drain (gave up after {waited:.1f} s of at most {timeout:g} s: {exc}); "
+            "the .rrd keeps what was written",
             ViewerUnavailableWarning,
             stacklevel=2,
         )

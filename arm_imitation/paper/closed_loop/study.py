@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from arm_imitation.atomic import atomic_write_json
-from arm_imitation.errors import ConfigError
+from arm_imitation.errors import ConfigError, PlantCheckError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 from arm_imitation.learn.policies import PRESETS, preset
 from arm_imitation.settings import parse_value, settings_to_dict
@@ -37,9 +38,14 @@ class MethodSpec:
     name: str
     options: tuple[tuple[str, object], ...] = ()
 
+    def __post_init__(self) -> None:
+        from arm_imitation.paths import check_slug
+
+        check_slug(self.slug, f"folder name of method spec {self.label!r}")  # before any work
+
     @property
     def slug(self) -> str:
-        """File-system-safe form of the label, e.g. 'm2_linear-c1=10'."""
+        """File-system-safe form of the label, e.g. 'm2_linear-c1=10' (checked when the spec is made)."""
         return self.label.replace(":", "-").replace(",", "-")
 
 
@@ -121,7 +127,7 @@ def ensure_demos(root: Path, variant: str, shape: str) -> Path:
     folder = root / variant / shape
     if not (folder / MARKER).exists():
         t0 = time.perf_counter()
-        rows = record(
+        done = record(
             RecordConfig(arm=ArmConfig(variant=variant)),
             [shape],
             list(range(7)),
@@ -131,7 +137,7 @@ def ensure_demos(root: Path, variant: str, shape: str) -> Path:
         )
         atomic_write_json(
             folder / MARKER,
-            {"shape": shape, "variant": variant, "n_files": len(rows), "wall_s": time.perf_counter() - t0},
+            {"shape": shape, "variant": variant, "n_files": len(done.rows), "wall_s": time.perf_counter() - t0},
         )
     return folder
 
@@ -168,11 +174,16 @@ def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
 
 
 def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
+    """Strict evaluation of one run: a failed plant check is not passed over but recorded as the
+    job's ``strict_failure`` (and reported on stderr); the metrics are written either way."""
     from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
 
-    metrics = evaluate_runs(
-        [run], folder, EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario, threads=cfg.threads)
-    )
+    strict = EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario, threads=cfg.threads, strict=True)
+    try:
+        metrics = evaluate_runs([run], folder, strict)
+    except PlantCheckError as exc:
+        print(f"closed_loop_study: {run}: {exc}", file=sys.stderr)
+        metrics = dict(exc.metrics, strict_failure=str(exc))
     atomic_write_json(run / "eval" / "metrics.json", metrics)
     return metrics
 
@@ -201,6 +212,7 @@ def summarize_metrics(metrics: dict) -> dict:
             "passed": bool(check.get("passed")),
         },
         "rollout_s": metrics["timing"]["wall_time_s"],
+        "strict_failure": metrics.get("strict_failure"),
     }
 
 
