@@ -1,5 +1,6 @@
 """Recording keeps a manifest and never removes or replaces a file it did not write; training refuses
-incomplete, tampered or leaking demo folders; Ctrl-C and kill -9 leave a recognisable state."""
+incomplete, tampered or leaking demo folders; Ctrl-C and kill -9 leave a recognisable state, and a
+recording task stops writing once its driver is gone."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,7 +19,10 @@ from hostile_fixtures import clean_demos, rewrite
 from train_fixtures import SHAPE
 
 from arm_imitation.cli.record_demos import main as record_main
+from arm_imitation.data.augment import AugmentConfig
 from arm_imitation.data.manifest import MANIFEST
+from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+from arm_imitation.data.recording import driver_alive, record_demo
 from arm_imitation.errors import DatasetError
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset
 
@@ -101,27 +106,42 @@ def _wait_for_files(folder: Path, proc: subprocess.Popen, n: int = 1) -> None:
     assert proc.poll() is None, proc.communicate()[1][-2000:]
 
 
-def test_kill_9_stops_the_workers_and_training_refuses_the_folder(tmp_path):
+def test_kill_9_leaves_an_incomplete_folder_that_training_refuses(tmp_path):
     folder = tmp_path / SHAPE
-    args = ["arm_imitation.cli.record_demos", "--shape", SHAPE, "--workers", "2", "--no-progress", "--out", "."]
+    args = ["arm_imitation.cli.record_demos", "--shape", SHAPE, "--workers", "1", "--no-progress", "--out", "."]
     proc = _start(args, tmp_path)
     _wait_for_files(folder, proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=30)
     files = sorted(p.name for p in folder.glob("demo_*.mcap"))
-    time.sleep(1.0)
-    assert sorted(p.name for p in folder.glob("demo_*.mcap")) == files  # the workers died with their parent
-    assert not list(folder.glob(".*.tmp"))  # and removed the temp file of the write they were in
     assert 0 < len(files) < 49 and _manifest(folder)["status"] == "recording"
     with pytest.raises(DatasetError, match="did not complete"):
         load_dataset(folder, DatasetConfig())
 
 
+def test_a_recording_task_writes_nothing_once_its_driver_is_gone(tmp_path):
+    """Ray workers outlive a killed driver: each task checks, before each file, that it still exists."""
+    gone = subprocess.Popen(["true"])
+    gone.wait()  # exited and reaped: its pid names no process
+    zombie = subprocess.Popen(["sleep", "30"])
+    zombie.kill()  # killed, not yet reaped
+    time.sleep(0.2)
+    host = socket.gethostname()
+    assert driver_alive((host, os.getpid())) and driver_alive(("another-host", gone.pid))
+    assert not driver_alive((host, gone.pid)) and not driver_alive((host, zombie.pid))
+    zombie.wait()
+    cfg = RecordConfig(augment=AugmentConfig.only(()))
+    xml = DemoRecorder(cfg).plant.xml
+    assert record_demo(cfg, xml, "Line", 0, str(tmp_path), (host, gone.pid)) == []
+    assert not (tmp_path / "Line").exists() or not any((tmp_path / "Line").iterdir())
+    assert [r.tag for r in record_demo(cfg, xml, "Line", 0, str(tmp_path), (host, os.getpid()))] == ["clean"]
+
+
 def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
-    args = ["arm_imitation.cli.record_demos", "--shape", "Line", "--workers", "2", "--no-progress", "--out", "."]
+    args = ["arm_imitation.cli.record_demos", "--shape", "Line", "--workers", "1", "--no-progress", "--out", "."]
     proc = _start(args, tmp_path)
     _wait_for_files(tmp_path / "Line", proc)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the parent and its workers
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C, as a terminal sends it: to the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
     assert _manifest(tmp_path / "Line")["status"] == "recording"

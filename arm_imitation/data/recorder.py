@@ -8,6 +8,7 @@ episodes with the computed-torque expert and writes ``<out>/<Shape>/demo_<k>[_<t
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -175,11 +176,14 @@ class DemoRecorder:
             },
         }
 
-    def record(self, shape: str, k: int, out: Path) -> list[EpisodeStats]:
-        """Plan, simulate and write every episode of demo ``k`` of ``shape``; one stats row each."""
+    def record(self, shape: str, k: int, out: Path, stop: Callable[[], bool] | None = None) -> list[EpisodeStats]:
+        """Plan, simulate and write every episode of demo ``k`` of ``shape``; one stats row each.
+        ``stop``: checked before each file; once it returns True nothing more is written."""
         plan = plan_demo(self.cfg, shape, k)
         rows = []
         for tag, (ep, std) in self.simulate(plan).items():
+            if stop is not None and stop():
+                break
             path = episode_file(out, shape, k, tag)
             record = DemoRecord(
                 self.metadata(plan, tag, ep, std),

@@ -5,12 +5,15 @@ recording manifest (:mod:`arm_imitation.data.manifest`): marked "recording" befo
 is written and "complete" after the last, when the episode files of the recorded demos that this
 recording did not write, and that an earlier recording did, are removed as stale. Files the
 recordings did not write are never replaced or removed; a recording that fails or is interrupted
-leaves its folders marked incomplete, which training refuses.
+leaves its folders marked incomplete, which training refuses. A recording task whose driver (the
+process that called :func:`record`) has died writes nothing more: with Ray the workers outlive a
+killed driver, so each task checks, before each file, that the driver is still there.
 """
 
 from __future__ import annotations
 
 import os
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,9 +33,28 @@ class Recording:
     removed: list[Path] = field(default_factory=list)
 
 
-def record_demo(cfg: RecordConfig, xml: str, shape: str, k: int, out: str) -> list[EpisodeStats]:
-    """Simulate and write every episode of demo ``k`` of ``shape`` (one sweep task)."""
-    return DemoRecorder(cfg, xml).record(shape, k, Path(out))
+def driver_alive(driver: tuple[str, int]) -> bool:
+    """False once the process ``driver`` = (host name, pid) is gone (always True from another host)."""
+    host, pid = driver
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat", "rb") as fh:  # a killed process not yet reaped is a zombie
+            return fh.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
+    except ProcessLookupError:
+        return False
+    except OSError:  # no /proc (not Linux) or not ours to signal: it exists
+        return True
+
+
+def record_demo(
+    cfg: RecordConfig, xml: str, shape: str, k: int, out: str, driver: tuple[str, int] | None = None
+) -> list[EpisodeStats]:
+    """Simulate and write every episode of demo ``k`` of ``shape`` (one sweep task); nothing more is
+    written once ``driver`` (host name, pid) has died."""
+    stop = None if driver is None else (lambda: not driver_alive(driver))
+    return DemoRecorder(cfg, xml).record(shape, k, Path(out), stop)
 
 
 def record(
@@ -54,7 +76,8 @@ def record(
         manifest.begin(Path(out) / s, s, planned, demos)
     order = sorted(plans, key=lambda sk: -len(plans[sk].path_ref))  # longest first balances workers
     xml = DemoRecorder(cfg).plant.xml
-    tasks = [Task(job_key([s, k]), record_demo, (cfg, xml, s, k, str(out)), f"{s} demo {k}") for s, k in order]
+    driver = (socket.gethostname(), os.getpid())
+    tasks = [Task(job_key([s, k]), record_demo, (cfg, xml, s, k, str(out), driver), f"{s} demo {k}") for s, k in order]
     inline = workers <= 1 and not (address or os.environ.get("RAY_ADDRESS"))
     runner = RunnerConfig(
         workers=workers,
