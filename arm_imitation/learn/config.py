@@ -139,15 +139,15 @@ def resume_key(config: dict) -> dict:
     return key
 
 
-def _numbers(v, n: int, positive: bool = False) -> bool:
-    """``v`` is a list of ``n`` finite numbers (> 0 with ``positive``)."""
+def finite_numbers(v, n: int, positive: bool = False) -> bool:
+    """``v`` is a JSON list of ``n`` finite numbers (> 0 with ``positive``; booleans are not numbers)."""
     ok = isinstance(v, list) and len(v) == n
     ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
     return ok and (not positive or all(x > 0 for x in v))
 
 
 def _matrix(v, rows: int, cols: int) -> bool:
-    return isinstance(v, list) and len(v) == rows and all(_numbers(r, cols) for r in v)
+    return isinstance(v, list) and len(v) == rows and all(finite_numbers(r, cols) for r in v)
 
 
 def _files(v) -> bool:
@@ -162,10 +162,10 @@ _RUN_CONFIG_RULES = (
     ("alpha", f"null or one of {list(ALPHAS)}", lambda v: v is None or v in ALPHAS),
     ("linear_offset", "null, true or false", lambda v: v is None or isinstance(v, bool)),
     ("model", "an object", lambda v: isinstance(v, dict)),
-    ("normalization.x_scale", "4 finite numbers > 0", lambda v: _numbers(v, 4, positive=True)),
-    ("normalization.u_scale", "2 finite numbers > 0", lambda v: _numbers(v, 2, positive=True)),
-    ("u_eq", "2 finite numbers", lambda v: _numbers(v, 2)),
-    ("u_eq_n", "2 finite numbers", lambda v: _numbers(v, 2)),
+    ("normalization.x_scale", "4 finite numbers > 0", lambda v: finite_numbers(v, 4, positive=True)),
+    ("normalization.u_scale", "2 finite numbers > 0", lambda v: finite_numbers(v, 2, positive=True)),
+    ("u_eq", "2 finite numbers", lambda v: finite_numbers(v, 2)),
+    ("u_eq_n", "2 finite numbers", lambda v: finite_numbers(v, 2)),
     ("plant.shape", "a LASA shape name", lambda v: v in SHAPES),
     ("plant.variant", "a string", lambda v: isinstance(v, str)),
     (
@@ -173,11 +173,11 @@ _RUN_CONFIG_RULES = (
         "2 strings",
         lambda v: isinstance(v, list) and len(v) == 2 and all(isinstance(x, str) for x in v),
     ),
-    ("plant.q_goal", "2 finite numbers", lambda v: _numbers(v, 2)),
-    ("plant.goal_xy", "2 finite numbers", lambda v: _numbers(v, 2)),
+    ("plant.q_goal", "2 finite numbers", lambda v: finite_numbers(v, 2)),
+    ("plant.goal_xy", "2 finite numbers", lambda v: finite_numbers(v, 2)),
     ("plant.task_map", "a 5 x 2 matrix of finite numbers", lambda v: _matrix(v, 5, 2)),
-    ("plant.torque_limits", "2 finite numbers > 0", lambda v: _numbers(v, 2, positive=True)),
-    ("plant.control_period", "a number > 0", lambda v: _numbers([v], 1, positive=True)),
+    ("plant.torque_limits", "2 finite numbers > 0", lambda v: finite_numbers(v, 2, positive=True)),
+    ("plant.control_period", "a number > 0", lambda v: finite_numbers([v], 1, positive=True)),
     ("hyper.seed", "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
     (
         "data.holdout",

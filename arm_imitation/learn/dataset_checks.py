@@ -18,11 +18,11 @@ naming the file:
 from __future__ import annotations
 
 import hashlib
-import math
 
 from arm_imitation.data.plausibility import check_record
 from arm_imitation.data.recorder import parse_episode_file
 from arm_imitation.errors import DatasetError, UnknownShapeError
+from arm_imitation.learn.config import finite_numbers
 from arm_imitation.task.lasa import check_shape_name
 
 _CONTENT = ("q", "qd", "tau", "tau_expert")
@@ -35,20 +35,14 @@ def _content_hash(rec) -> str:
     return h.hexdigest()
 
 
-def _numbers(v, n: int, positive: bool = False) -> bool:
-    ok = isinstance(v, list) and len(v) == n
-    ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-    return ok and (not positive or all(x > 0 for x in v))
-
-
 _METADATA_RULES = (
     ("demo_index", "an integer >= 0", lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 10**6),
     ("episode", "a string", lambda v: isinstance(v, str)),
     ("variant", "a string", lambda v: isinstance(v, str)),
-    ("q_goal", "2 finite numbers", lambda v: _numbers(v, 2)),
-    ("goal_xy", "2 finite numbers", lambda v: _numbers(v, 2)),
-    ("torque_limits", "2 finite numbers > 0", lambda v: _numbers(v, 2, positive=True)),
-    ("physics_timestep", "a number > 0", lambda v: _numbers([v], 1, positive=True)),
+    ("q_goal", "2 finite numbers", lambda v: finite_numbers(v, 2)),
+    ("goal_xy", "2 finite numbers", lambda v: finite_numbers(v, 2)),
+    ("torque_limits", "2 finite numbers > 0", lambda v: finite_numbers(v, 2, positive=True)),
+    ("physics_timestep", "a number > 0", lambda v: finite_numbers([v], 1, positive=True)),
 )
 
 
