@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tomllib
 import types
 import typing
@@ -54,6 +55,13 @@ def check_choices(obj: Any) -> None:
         valid = f.metadata.get("choices")
         if valid is not None and getattr(obj, f.name) not in valid:
             raise ConfigError(f"unknown {f.name} {getattr(obj, f.name)!r}; valid: {list(valid)}")
+
+
+def finite_numbers(v, n: int, positive: bool = False) -> bool:
+    """``v`` is a JSON list of ``n`` finite numbers (> 0 with ``positive``; booleans are not numbers)."""
+    ok = isinstance(v, list) and len(v) == n
+    ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+    return ok and (not positive or all(x > 0 for x in v))
 
 
 def _coerce(name: str, hint: Any, value: Any) -> Any:

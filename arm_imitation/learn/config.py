@@ -8,7 +8,6 @@ fingerprint, hyper-parameters).
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -16,7 +15,7 @@ from typing import TYPE_CHECKING
 from arm_imitation import __version__
 from arm_imitation.errors import ConfigError
 from arm_imitation.learn.policies import METHODS
-from arm_imitation.settings import check_choices, option
+from arm_imitation.settings import check_choices, finite_numbers, option
 from arm_imitation.task.lasa import SHAPES
 from arm_imitation.task.state import STATE_SPACES
 
@@ -137,13 +136,6 @@ def resume_key(config: dict) -> dict:
     key["hyper"].pop("max_iters", None)
     key["data"].pop("demo_dir", None)  # the fingerprint identifies the data wherever it lives
     return key
-
-
-def finite_numbers(v, n: int, positive: bool = False) -> bool:
-    """``v`` is a JSON list of ``n`` finite numbers (> 0 with ``positive``; booleans are not numbers)."""
-    ok = isinstance(v, list) and len(v) == n
-    ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-    return ok and (not positive or all(x > 0 for x in v))
 
 
 def _matrix(v, rows: int, cols: int) -> bool:

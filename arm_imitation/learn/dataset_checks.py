@@ -22,7 +22,7 @@ import hashlib
 from arm_imitation.data.plausibility import check_record
 from arm_imitation.data.recorder import parse_episode_file
 from arm_imitation.errors import DatasetError, UnknownShapeError
-from arm_imitation.learn.config import finite_numbers
+from arm_imitation.settings import finite_numbers
 from arm_imitation.task.lasa import check_shape_name
 
 _CONTENT = ("q", "qd", "tau", "tau_expert")
