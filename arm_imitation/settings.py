@@ -160,8 +160,10 @@ def read_settings_file(path: str | Path) -> dict:
         values = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"settings file {str(path)!r} not found") from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
         raise ConfigError(f"settings file {str(path)!r} does not parse: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"settings file {str(path)!r} is nested too deeply to be a table of settings") from None
     if not isinstance(values, dict):
         raise ConfigError(f"settings file {str(path)!r} must hold a table of settings, got {type(values).__name__}")
     return values

@@ -14,14 +14,14 @@ from arm_imitation.cli.rollout_policy import _observer, build_parser
 from arm_imitation.cli.rollout_policy import main as rollout_main
 from arm_imitation.paper.closed_loop.study import StudyConfig, _evaluate, parse_method, summarize_metrics
 
-NOMINAL = ["--demos", str(demo_dir()), "--no-rrd", "--scenario", "nominal"]
+NOMINAL = ["--demos", str(demo_dir()), "--no-rrd", "--no-figures", "--scenario", "nominal"]
 
 
 def test_strict_makes_a_failed_plant_check_exit_1_after_writing_metrics(tmp_path, capsys):
     out = tmp_path / "eval"
     assert rollout_main([str(bc_run()), *NOMINAL, "--out", str(out)]) == 0  # the tiny BC fails its plant check
     assert "plant check FAILED" in capsys.readouterr().out
-    assert rollout_main([str(bc_run()), *NOMINAL, "--out", str(out), "--strict"]) == 1
+    assert rollout_main([str(bc_run()), *NOMINAL, "--out", str(out), "--strict", "--overwrite"]) == 1
     assert "rollout-policy: strict: plant check FAILED" in capsys.readouterr().err
     check = json.loads((out / "metrics.json").read_text())["plant_check"]["bc_s0"]
     assert check["passed"] is False and check["rho_plant"] > 1

@@ -152,6 +152,8 @@ def test_loading_fuzzed_config_or_certificate_is_typed(tmp_path_factory, run_fil
 
 # ---------------------------------------------------------------- command lines
 OUTS = ["out", "out/deeper", "../escape", "ABS", "afile", "afile/x", "x" * 300, "", ".", "runs/../r"]
+SETTINGS_FILES = {"deep.json": "[" * 100_000 + "]" * 100_000, "list.json": "[1]", "bad.toml": "lr = 'x'\n"}
+CONFIGS = [*SETTINGS_FILES, "none.json", "afile"]
 
 
 def _snapshot(root: Path) -> set[Path]:
@@ -176,6 +178,8 @@ def _run_cli(tmp_path: Path, main, argv: list[str]) -> None:
     cwd = root / "cwd"
     cwd.mkdir(parents=True, exist_ok=True)
     (cwd / "afile").write_text("mine")
+    for name, text in SETTINGS_FILES.items():
+        (cwd / name).write_text(text)
     argv = [a.replace("ABS", str(root / "abs")) for a in argv]
     outs = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a in ("--out", "--rrd", "--summary-json")]
     before = _snapshot(root)
@@ -216,6 +220,7 @@ TRAIN = {
     "--resume": [None],
     "--overwrite": [None],
     "--s-max": ["none", "0"],
+    "--config": CONFIGS,
 }
 
 
@@ -262,7 +267,9 @@ ROLLOUT = {
     "--extra-time": ["0", "-1", "0.2"],
     "--threads": ["1", "-1"],
     "--strict": [None],
+    "--overwrite": [None],
     "--demos": ["nowhere", "afile"],
+    "--config": CONFIGS,
 }
 
 
@@ -270,7 +277,7 @@ ROLLOUT = {
 @given(options=_options(ROLLOUT), run=st.sampled_from(["m2", "missing", "afile"]))
 def test_rollout_policy_command_line(tmp_path, options, run):
     runs = {"m2": str(m2_run()), "missing": "nowhere", "afile": "afile"}
-    base = [runs[run], "--demos", str(demo_dir()), "--no-rrd", "--scenario", "nominal", "--out", "out"]
+    base = [runs[run], "--demos", str(demo_dir()), "--no-rrd", "--no-figures", "--scenario", "nominal", "--out", "out"]
     argv = base + _flat(options)
     if "--rrd" in argv:
         argv.remove("--no-rrd")

@@ -9,6 +9,7 @@ import pytest
 from rollout_fixtures import demo_dir, m2_run
 
 from arm_imitation.cli.rollout_policy import main as rollout_main
+from arm_imitation.cli.train_policy import main as train_main
 from arm_imitation.errors import CheckpointError
 from arm_imitation.learn.checkpoint import DIGEST_KEY, seal
 from arm_imitation.learn.deploy import load_policy
@@ -93,9 +94,15 @@ def test_bad_config_fields_are_typed_errors(run, change, match):
         load_policy(run)
 
 
-def test_deeply_nested_json_is_a_typed_error(run):
+def test_deeply_nested_json_is_a_typed_error(run, capsys):
     for name in ("config.json", "certificate.json"):
         (run / name).write_text("[" * 100_000 + "]" * 100_000)
         with pytest.raises(CheckpointError, match="nested too deeply"):
             load_policy(run)
         shutil.copy(m2_run() / name, run / name)
+    deep = run.parent / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    assert train_main(["--config", str(deep), "--demos", str(demo_dir()), "--out", str(run.parent / "t")]) == 2
+    assert rollout_main([str(run), "--config", str(deep), "--out", str(run.parent / "e")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("is nested too deeply to be a table of settings") == 2 and "Traceback" not in err

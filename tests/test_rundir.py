@@ -15,7 +15,7 @@ import pytest
 from rollout_fixtures import demo_dir, m2_run
 from train_fixtures import SHAPE, tiny_demos
 
-from arm_imitation.atomic import current_umask
+from arm_imitation.atomic import folder_mode
 from arm_imitation.cli.record_demos import main as record_main
 from arm_imitation.cli.rollout_policy import main as rollout_main
 from arm_imitation.cli.train_policy import main as train_main
@@ -41,7 +41,7 @@ def test_new_run_appears_whole_with_usual_permissions(tmp_path):
         _write_run(commit.stage(), "new")
         assert out.is_dir() and not any(out.iterdir())  # locked, still empty
     assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.json", "policy.safetensors"]
-    assert (out.stat().st_mode & 0o777) == 0o777 & ~current_umask() and sorted(os.listdir(tmp_path)) == ["run"]
+    assert (out.stat().st_mode & 0o777) == folder_mode() and sorted(os.listdir(tmp_path)) == ["run"]
 
 
 def test_failure_leaves_the_previous_run_and_carries_other_files(tmp_path):
@@ -159,10 +159,11 @@ def test_rollout_never_writes_into_a_training_run(tmp_path, capsys):
     assert rollout_main([str(run), "--demos", str(demo_dir()), "--out", str(run), "--no-rrd"]) == 2
     assert "is a train-policy run directory" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in run.iterdir()} == before
-    args = [str(run), "--demos", str(demo_dir()), "--out", str(run / "eval"), "--no-rrd", "--scenario", "nominal"]
+    args = [str(run), "--demos", str(demo_dir()), "--out", str(run / "eval"), "--no-rrd", "--no-figures"]
+    args += ["--scenario", "nominal"]
     assert rollout_main(args) == 0  # beside the run files, asked for by name
     assert json.loads((run / "metrics.json").read_text())["status"] == "max_iters"
-    assert rollout_main(args) == 0  # its own earlier evaluation is replaced
+    assert rollout_main([*args, "--overwrite"]) == 0  # its own earlier evaluation is replaced
     (run / "eval" / "metrics.json").write_text('{"mine": 1}')
-    assert rollout_main(args) == 2 and "is not a file this command wrote" in capsys.readouterr().err
+    assert rollout_main([*args, "--overwrite"]) == 2 and "is not a file this command wrote" in capsys.readouterr().err
     assert (run / "eval" / "metrics.json").read_text() == '{"mine": 1}'
