@@ -15,7 +15,9 @@ so nothing is lost; the old run files are then removed.
 
 The lock is on the folder itself (created empty if needed), so no lock file is left behind. The
 replacement uses ``renameat2(RENAME_EXCHANGE)`` where the kernel offers it (one atomic swap), else
-two renames (a moment where ``out`` is absent, never a mixed run).
+two renames (a moment where ``out`` is absent, never a mixed run). The stage exists only while the
+finished run is written, so a process killed outright (kill -9) at that moment can leave a hidden
+``.<name>.staging-*`` sibling behind, never a half-written ``out``.
 """
 
 from __future__ import annotations
