@@ -15,7 +15,7 @@ $bin/train-policy --demos "$out/demos" --shape "$shape" --method m2 --alpha coup
 $bin/train-policy --demos "$out/demos" --shape "$shape" --method bc \
     --out "$out/runs/bc" --overwrite
 $bin/rollout-policy "$out/runs/m2_coupling" "$out/runs/bc" --demos "$out/demos" \
-    --out "$out/eval" --rrd "$out/eval/rollouts.rrd"
+    --out "$out/eval" --rrd "$out/eval/rollouts.rrd" --overwrite
 echo
 echo "Scores: $out/eval/metrics.json, comparison: $out/eval/comparison.json"
 echo "Open the recording with: $bin/rerun $out/eval/rollouts.rrd"
