@@ -48,7 +48,7 @@ def test_jobs_cover_the_full_product():
         StudyConfig(("Angle",), ("vertical",), ms, folds=(7,))
 
 
-def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
+def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsys):
     env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_TELEMETRY_ENABLED": "false"}
     out, work = tmp_path / "out", tmp_path / "work"
     proc = subprocess.run(
@@ -64,8 +64,7 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
             str(work),
             "--out",
             str(out),
-            "--workers",
-            "2",
+            "--serial",
         ],
         capture_output=True,
         text=True,
@@ -98,11 +97,11 @@ def test_quick_smoke_writes_results_table_and_figures(tmp_path, capsys):
     )
     assert json.loads((out / "results.json").read_text())["records"] == res["records"]
     assert "2 finished jobs reused, 0 run" in capsys.readouterr().err
-    # the serial path (no Ray, fresh work folder) gives the same numbers as the Ray tasks
-    serial = tmp_path / "serial"
-    argv = ["--quick", "--methods", "m2_coupling", "bc", "--serial", "--no-plots", "--no-progress"]
-    assert tool.main([*argv, "--work", str(serial / "work"), "--out", str(serial / "out")]) == 0
-    again = json.loads((serial / "out" / "results.json").read_text())["records"]
+    # Ray tasks (a fresh work folder) give the same numbers as the serial path of the command above
+    via_ray = tmp_path / "ray"
+    argv = ["--quick", "--methods", "m2_coupling", "bc", "--workers", "2", "--no-plots", "--no-progress"]
+    assert tool.main([*argv, "--work", str(via_ray / "work"), "--out", str(via_ray / "out")]) == 0
+    again = json.loads((via_ray / "out" / "results.json").read_text())["records"]
     strip = lambda recs: [{k: v for k, v in r.items() if not k.endswith("_s") and k != "run_dir"} for r in recs]  # noqa: E731
     assert strip(again) == strip(res["records"])
     assert tool.main(["--quick", "--methods", "m9", "--work", str(work), "--out", str(tmp_path / "o2")]) == 2

@@ -204,7 +204,7 @@ def test_plan_batches_partitions_folds_by_length():
     assert longest == sorted(longest, reverse=True)  # grouped by length: padding stays small
 
 
-def test_worker_processes_give_identical_results():
+def test_ray_workers_give_identical_results(local_ray):
     folds = ml.make_folds(["Trapezoid"], [0, 6])
     cfg = ml.SkelConfig(epochs=3, batch_size=1, threads=1, progress=False)
     serial = mb.run_skel(folds, cfg)

@@ -47,22 +47,6 @@ def grid(fn=work) -> list[Task]:
     return [Task(job_key({"n": n, "scale": s}), fn, (n, s), f"n{n}_s{s}") for n in (1, 2, 3) for s in (1.0, 2.0)]
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    """A local Ray for this module; shut down afterwards with the signal handlers ray.init replaced."""
-    import ray
-
-    started = not ray.is_initialized()
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
-    if started:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-    yield ray
-    if started:
-        ray.shutdown()
-        for sig, handler in handlers.items():
-            signal.signal(sig, handler)
-
-
 def values(records):
     return [{k: v for k, v in r["value"].items() if k != "pid"} for r in records]
 
@@ -124,7 +108,6 @@ def _ray_cli(*args: str, env: dict, timeout: float = 90) -> None:
 def _stop_started(tag: str) -> None:
     """Stop the Ray processes of the cluster this test started (their command lines name its temp dir),
     and only those: ``ray stop`` would also stop the local Ray of this test session."""
-    import signal
 
     def pids():
         for d in Path("/proc").iterdir():
