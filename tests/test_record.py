@@ -133,3 +133,19 @@ def test_parser_usage_errors(capsys):
     assert main([]) == 2
     assert main(["--help"]) == 0
     assert "--variant" in capsys.readouterr().out
+
+
+def test_generated_options_default_to_the_parts_defaults_and_a_config_file_layers_under_options(tmp_path):
+    from arm_imitation.data.settings import RecordConfig, RecordSettings
+    from arm_imitation.errors import ConfigError
+
+    assert RecordSettings().record_config() == RecordConfig()
+    cfg = tmp_path / "rec.toml"
+    cfg.write_text('variant = "table"\nkp = 50.0\ngoal = [0.31, 0.16]\naugment = "noise"\n')
+    from arm_imitation.cli.record_demos import build_parser, config_from_args
+
+    rc = config_from_args(build_parser().parse_args(["--shape", "Angle", "--config", str(cfg), "--kp", "60"]))
+    assert (rc.arm.variant, rc.expert.kp, rc.workspace.goal) == ("table", 60.0, (0.31, 0.16))
+    assert (rc.augment.n_noise, rc.augment.n_perturb, rc.augment.n_goal) == (2, 0, 0)
+    with pytest.raises(ConfigError, match="valid"):
+        RecordSettings(augment="noise,wind")

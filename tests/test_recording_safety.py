@@ -21,8 +21,9 @@ from train_fixtures import SHAPE
 from arm_imitation.cli.record_demos import main as record_main
 from arm_imitation.data.augment import AugmentConfig
 from arm_imitation.data.manifest import MANIFEST
-from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+from arm_imitation.data.recorder import DemoRecorder
 from arm_imitation.data.recording import driver_alive, record_demo
+from arm_imitation.data.settings import RecordConfig
 from arm_imitation.errors import DatasetError
 from arm_imitation.learn.dataset import DatasetConfig, load_dataset
 

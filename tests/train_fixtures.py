@@ -16,7 +16,8 @@ def tiny_demos() -> Path:
     """DIR/Angle with demos 0..2, each clean + noise0 + perturb0 + goal0 (12 MCAP files)."""
     if "demos" not in _CACHE:
         from arm_imitation.data.augment import AugmentConfig
-        from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+        from arm_imitation.data.recorder import DemoRecorder
+        from arm_imitation.data.settings import RecordConfig
 
         out = Path(tempfile.mkdtemp(prefix="arm_imitation_train_demos_"))
         cfg = RecordConfig(augment=AugmentConfig(n_noise=1, n_perturb=1, n_goal=1, goal_duration=1.5))

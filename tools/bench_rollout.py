@@ -37,7 +37,8 @@ from arm_imitation.sim.plant import Plant
 def make_run(tmp: Path, iters: int) -> tuple[Path, Path]:
     """Record Angle demos 0..2 (with excitation) and train a small M2 policy; (run dir, demo dir)."""
     from arm_imitation.data.augment import AugmentConfig
-    from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+    from arm_imitation.data.recorder import DemoRecorder
+    from arm_imitation.data.settings import RecordConfig
     from arm_imitation.learn.config import TrainSettings
     from arm_imitation.learn.training import train
 

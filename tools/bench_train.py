@@ -19,7 +19,8 @@ from arm_imitation.learn.training import train
 
 
 def record_default(shape: str) -> Path:
-    from arm_imitation.data.recorder import DemoRecorder, RecordConfig
+    from arm_imitation.data.recorder import DemoRecorder
+    from arm_imitation.data.settings import RecordConfig
 
     root = Path(tempfile.mkdtemp(prefix="bench_train_demos_"))
     rec = DemoRecorder(RecordConfig())

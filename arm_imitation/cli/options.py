@@ -1,10 +1,11 @@
 """Command-line options generated from settings dataclasses (``arm_imitation.settings.option`` fields).
 
 Each field becomes ``--field-name`` (or its declared flag) with the field's help text, its default
-stated once and its choices; booleans get ``--x/--no-x``, tuples are repeatable options (their
-values accumulate), ``float | None`` accepts 'none'. A generated option that is not given is
-absent from the parsed namespace, so :func:`merged_settings` layers the dataclass defaults, a
-``--config`` file and the command line, in that order, without knowing any default itself.
+stated once and its choices; booleans get ``--x/--no-x``, ``tuple[T, ...]`` fields are repeatable
+options (their values accumulate), fixed-size tuples take that many values, ``float | None``
+accepts 'none'. A generated option that is not given is absent from the parsed namespace, so
+:func:`merged_settings` layers the dataclass defaults, a ``--config`` file and the command line,
+in that order, without knowing any default itself.
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def _argument(hint, f: dataclasses.Field, flags: tuple[str, ...]) -> dict:
         kw["metavar"] = f"{metavar}|none" if optional and base is float else metavar
     if base is bool:
         kw["action"] = argparse.BooleanOptionalAction
+    elif typing.get_origin(base) is tuple and Ellipsis not in typing.get_args(base):
+        kw.update(nargs=len(typing.get_args(base)), type=typing.get_args(base)[0])  # a fixed-size tuple
     elif typing.get_origin(base) is tuple:
         kw.update(action="append", type=typing.get_args(base)[0])
     elif optional and base is float:

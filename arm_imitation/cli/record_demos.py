@@ -20,11 +20,10 @@ from dataclasses import asdict
 from pathlib import Path
 
 from arm_imitation.cli.common import run_command
-from arm_imitation.cli.options import HelpFormatter
-from arm_imitation.data.augment import AUGMENT_KINDS, AugmentConfig
+from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
+from arm_imitation.data.settings import RecordSettings
 from arm_imitation.errors import ConfigError, SimulationError, TorqueSaturationError
 from arm_imitation.paths import check_output_dir, check_replaceable_json
-from arm_imitation.sim.arm import VARIANTS
 from arm_imitation.task.lasa import N_DEMOS, SHAPES, check_shape_name
 
 SUMMARY_KEYS = ("wall_time_s", "config", "shapes", "episodes", "argv")
@@ -43,33 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--all", action="store_true", help=f"all {len(SHAPES)} shapes")
     p.add_argument("--demo", action="append", type=int, metavar="K", help="demo index 0..6 (repeatable; default: all)")
     p.add_argument("--out", type=Path, default=Path("demos"), help="output folder")
-    p.add_argument(
-        "--variant",
-        choices=VARIANTS,
-        default="vertical",
-        help="vertical: gravity in the arm plane; table: perpendicular to it",
-    )
-    p.add_argument("--control-period", type=float, default=0.05, help="s, zero-order-hold period")
-    p.add_argument("--timestep", type=float, default=0.002, help="s, physics step (divides the period)")
-    p.add_argument("--scale", type=float, default=0.003, help="workspace m per LASA mm")
-    p.add_argument("--goal", type=float, nargs=2, default=(0.30, 0.15), metavar=("X", "Y"), help="goal, m")
-    p.add_argument("--singularity-margin", type=float, default=0.3, help="rad kept from elbow singularities")
-    p.add_argument("--kp", type=float, default=100.0, help="1/s^2, position gain (acceleration units)")
-    p.add_argument("--kd", type=float, default=20.0, help="1/s, velocity gain")
-    p.add_argument("--ramp-time", type=float, default=0.5, help="s, smooth start/stop of the reference")
-    p.add_argument("--settle-time", type=float, default=1.0, help="s recorded at rest at the goal")
-    p.add_argument("--strict-saturation", action="store_true", help="fail instead of clipping the expert")
-    aug = p.add_argument_group("excitation episodes")
-    aug.add_argument(
-        "--augment", default="all", metavar="KINDS", help=f"'all', 'none', or a comma list of {','.join(AUGMENT_KINDS)}"
-    )
-    for kind in AUGMENT_KINDS:
-        aug.add_argument(f"--n-{kind}", type=int, default=2, help=f"{kind} episodes per demo")
-    aug.add_argument("--noise-scale", type=float, default=1.0, help="noise std / clean torque std")
-    aug.add_argument("--perturb-radius", type=float, default=0.02, help="m, start offset radius")
-    aug.add_argument("--goal-radius", type=float, default=0.015, help="m, goal offset radius")
-    aug.add_argument("--goal-duration", type=float, default=2.0, help="s per goal-regulation episode")
-    p.add_argument("--seed", type=int, default=0, help="run seed (each episode derives its own)")
+    p.add_argument("--config", type=Path, metavar="FILE", help=CONFIG_HELP)
+    add_settings(p.add_argument_group("recording"), RecordSettings)
     p.add_argument(
         "--workers", type=int, default=1, help="demos recorded at once (more than 1: Ray tasks on a local Ray)"
     )
@@ -82,48 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _augment_kinds(text: str) -> tuple[str, ...]:
-    if text == "all":
-        return AUGMENT_KINDS
-    if text == "none":
-        return ()
-    return tuple(k.strip() for k in text.split(",") if k.strip())
-
-
 def config_from_args(args: argparse.Namespace):
-    """Validated RecordConfig from parsed options (raises ConfigError)."""
-    from arm_imitation.data.recorder import RecordConfig
-    from arm_imitation.sim.arm import ArmConfig
-    from arm_imitation.sim.expert import ExpertConfig
-    from arm_imitation.task.reference import ReferenceConfig
-    from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap
-
-    augment = AugmentConfig.only(
-        _augment_kinds(args.augment),
-        n_noise=args.n_noise,
-        n_perturb=args.n_perturb,
-        n_goal=args.n_goal,
-        noise_scale=args.noise_scale,
-        perturb_radius=args.perturb_radius,
-        goal_radius=args.goal_radius,
-        goal_duration=args.goal_duration,
-    )
-    cfg = RecordConfig(
-        arm=ArmConfig(variant=args.variant, timestep=args.timestep),
-        expert=ExpertConfig(
-            kp=args.kp,
-            kd=args.kd,
-            control_period=args.control_period,
-            on_saturation="raise" if args.strict_saturation else "clip",
-        ),
-        workspace=WorkspaceMap(goal=tuple(args.goal), scale=args.scale),
-        limits=ReachabilityLimits(singularity_margin=args.singularity_margin),
-        reference=ReferenceConfig(ramp_time=args.ramp_time, settle_time=args.settle_time),
-        augment=augment,
-        seed=args.seed,
-    )
-    cfg.expert.substeps(cfg.arm.timestep)
-    return cfg
+    """Validated RecordConfig of the defaults, the --config file and the options given (ConfigError)."""
+    return merged_settings(RecordSettings, args, config_file(args)).record_config()
 
 
 def _selection(args: argparse.Namespace) -> tuple[list[str], list[int]]:

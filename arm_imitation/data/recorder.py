@@ -9,33 +9,21 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from arm_imitation import __version__
-from arm_imitation.data.augment import AugmentConfig, episode_seed, split_tag, start_offset, torque_noise
+from arm_imitation.data.augment import episode_seed, split_tag, start_offset, torque_noise
+from arm_imitation.data.settings import RecordConfig
 from arm_imitation.data.writer import DemoRecord, write_demo
-from arm_imitation.sim.arm import JOINT_NAMES, ArmConfig
-from arm_imitation.sim.expert import ComputedTorqueExpert, Episode, ExpertConfig, run_episode
+from arm_imitation.sim.arm import JOINT_NAMES
+from arm_imitation.sim.expert import ComputedTorqueExpert, Episode, run_episode
 from arm_imitation.sim.plant import Plant
 from arm_imitation.task.lasa import SHAPES, load_shape
-from arm_imitation.task.reference import JointReference, ReferenceConfig, RetimedPath, hold_reference, sample_path
-from arm_imitation.task.workspace import ReachabilityLimits, WorkspaceMap, check_reachable
-
-
-@dataclass(frozen=True)
-class RecordConfig:
-    """Everything that defines a recording (each part validates itself); ``seed`` is the run seed."""
-
-    arm: ArmConfig = field(default_factory=ArmConfig)
-    expert: ExpertConfig = field(default_factory=ExpertConfig)
-    workspace: WorkspaceMap = field(default_factory=WorkspaceMap)
-    limits: ReachabilityLimits = field(default_factory=ReachabilityLimits)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
-    seed: int = 0
+from arm_imitation.task.reference import JointReference, RetimedPath, hold_reference, sample_path
+from arm_imitation.task.workspace import ReachabilityLimits, check_reachable
 
 
 @dataclass

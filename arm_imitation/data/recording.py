@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from arm_imitation.data import manifest
-from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, RecordConfig, episode_file, plan_demo
+from arm_imitation.data.recorder import DemoRecorder, EpisodeStats, episode_file, plan_demo
+from arm_imitation.data.settings import RecordConfig
 from arm_imitation.errors import SimulationError, TorqueSaturationError
 from arm_imitation.sweep.runner import RunnerConfig, Task, run
 from arm_imitation.sweep.store import job_key

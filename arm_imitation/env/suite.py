@@ -68,7 +68,8 @@ def demo_source(shape: str, demo: int, variant: str, demos: Path | None) -> tupl
     """(plant, demo case) of a recorded clean demo (``demos``) or of one recorded now in memory."""
     if demos is None:
         from arm_imitation.data.augment import AugmentConfig
-        from arm_imitation.data.recorder import DemoRecorder, RecordConfig, plan_demo
+        from arm_imitation.data.recorder import DemoRecorder, plan_demo
+        from arm_imitation.data.settings import RecordConfig
 
         cfg = RecordConfig(arm=ArmConfig(variant=variant), augment=AugmentConfig.only(()))
         recorder = DemoRecorder(cfg)

@@ -24,14 +24,16 @@ limits, plus optional injected noise), together with the expert's noise-free lab
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from arm_imitation.errors import ConfigError, TorqueSaturationError
 from arm_imitation.sim.arm import check_warnings
-from arm_imitation.sim.plant import Plant
-from arm_imitation.task.reference import JointReference
+
+if TYPE_CHECKING:  # the config is read without MuJoCo (e.g. for the command line's help)
+    from arm_imitation.sim.plant import Plant
+    from arm_imitation.task.reference import JointReference
 
 SATURATION_POLICIES = ("clip", "raise")
 
@@ -115,6 +117,9 @@ class ComputedTorqueExpert:
     """Computed-torque controller for a :class:`Plant` (owns a scratch ``MjData`` for mj_inverse)."""
 
     def __init__(self, plant: Plant, config: ExpertConfig = ExpertConfig()) -> None:
+        import mujoco
+
+        self._inverse = mujoco.mj_inverse
         self.plant = plant
         self.config = config
         self.substeps = config.substeps(plant.model.opt.timestep)
@@ -127,7 +132,7 @@ class ComputedTorqueExpert:
         d.qpos[:] = q
         d.qvel[:] = qd
         d.qacc[:] = qacc
-        mujoco.mj_inverse(self.plant.model, d)
+        self._inverse(self.plant.model, d)
         return d.qfrc_inverse.copy()
 
     def command(self, ref: JointReference, k: int, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -161,6 +166,8 @@ def run_episode(
     ``noise`` (N, 2) N m, optional, is added to the expert's label before clipping to the limits.
     Raises SimulationError on any MuJoCo warning and TorqueSaturationError if asked to.
     """
+    from mujoco import mj_step as step
+
     plant, n = expert.plant, len(ref) - 1
     if noise is not None and np.shape(noise) != (n, 2):
         raise ConfigError(f"noise must have shape ({n}, 2), got {np.shape(noise)}")
@@ -179,7 +186,7 @@ def run_episode(
         out["q"][k], out["qd"][k], out["tau"][k], out["tau_expert"][k] = q, qd, applied, label
         out["ee"][k] = plant.site_xy(d)
         d.ctrl[:] = applied
-        mujoco.mj_step(plant.model, d, nstep=expert.substeps)
+        step(plant.model, d, nstep=expert.substeps)
         check_warnings(d, f"control step {k}")
     return Episode(
         t=ref.t[:n].copy(),

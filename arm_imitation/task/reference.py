@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.task.kinematics import TwoLinkKinematics
@@ -67,6 +66,8 @@ class RetimedPath:
         self.path_time = float(t[-1] - t[0])
         if not 0 < ramp_time <= self.path_time:
             raise ConfigError(f"ramp_time must be in (0, {self.path_time:.3f}] s, got {ramp_time}")
+        from scipy.interpolate import CubicSpline  # imported on use: the config is read without scipy
+
         self._spline = CubicSpline(t - t[0], pos, bc_type="not-a-knot")
         self.ramp_time = float(ramp_time)
         self.duration = self.path_time + self.ramp_time

@@ -120,8 +120,8 @@ def jobs(cfg: StudyConfig) -> list[Job]:
 def ensure_demos(root: Path, variant: str, shape: str) -> Path:
     """``root/<variant>/<shape>`` with the 7 demos + excitation episodes (record-demos defaults),
     recorded unless an earlier complete recording left its marker file there."""
-    from arm_imitation.data.recorder import RecordConfig
     from arm_imitation.data.recording import record
+    from arm_imitation.data.settings import RecordConfig
     from arm_imitation.sim.arm import ArmConfig
 
     folder = root / variant / shape
