@@ -15,6 +15,7 @@ path, for debugging and for checking that Ray changes no number.
 from __future__ import annotations
 
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -74,14 +75,13 @@ class Outcome:
 
 
 def _one_thread() -> None:
+    """One BLAS/OpenMP thread: through the environment for libraries not loaded yet (torch reads it at
+    import), and for torch directly when the process has already loaded it."""
     for k, v in THREAD_ENV.items():
         os.environ.setdefault(k, v)
-    try:
-        import torch
-
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:  # a task that needs no torch
-        pass
 
 
 def call(fn: Callable, args: tuple) -> tuple[bool, Any, float, str]:
