@@ -7,6 +7,14 @@
   gauge (v, B, K, s) → (c v, B/c, c K, s − log c) of docs/method.md) or s = s_max·tanh(ŝ(x)/s_max) ("free").
   ŝ and ĥ are the two halves of one small MLP x -> (ŝ, ĥ). s_max = None drops the tanh bound.
 u_eq (E, n_u) is a buffer (not trained), set from data with ``set_u_eq``; it is the torque at x = 0.
+
+Bounded α (``u_max`` set): the map above gives a pre-activation w (torque units) and
+u = σ(w) = u_max ⊙ tanh(w / u_max), so |u| < u_max by construction and actuator clipping never
+changes the closed loop. The anchor becomes w_eq = σ⁻¹(u_eq), so α(0, 0) = u_eq still. Inverse:
+σ⁻¹(u) = u_max ⊙ atanh(clip(u / u_max, ±(1 − bound_margin))) (exact for |u| inside the margin; a label
+clipped at the limit maps to a finite w), then v = (w − offset(x)) ⊙ exp(−s(x)). Torch and numpy
+evaluate the same functions (:func:`coupling_scale_shift`, :func:`squash`, :func:`unsquash`, with the
+array module ``xp`` = torch or numpy).
 """
 
 from __future__ import annotations
@@ -30,7 +38,8 @@ S_MODES = ("normalized", "free")
 class AlphaConfig:
     """kind: "linear" | "coupling"; hidden/activation: the (ŝ, ĥ) MLP; s_max: tanh bound on s (None:
     unbounded); s_mode: "normalized" (s(0) = 0) | "free"; anchored: coupling with u_eq and h(x) − h(0);
-    use_u_eq: linear α adds u_eq."""
+    use_u_eq: linear α adds u_eq; u_max: per-input bound (normalised torque units) of the bounded α
+    (None: unbounded); bound_margin: σ⁻¹ clips |u| / u_max to 1 − bound_margin."""
 
     kind: str = "coupling"
     hidden: tuple[int, ...] = (20, 20)
@@ -39,9 +48,17 @@ class AlphaConfig:
     s_mode: str = "normalized"
     anchored: bool = True
     use_u_eq: bool = True
+    u_max: tuple[float, ...] | None = None
+    bound_margin: float = 0.01
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
+        if self.u_max is not None:
+            self.u_max = tuple(float(u) for u in self.u_max)
+            if not all(u > 0 and np.isfinite(u) for u in self.u_max):
+                raise ConfigError(f"u_max must be finite numbers > 0 (or None), got {self.u_max}")
+        if not 0 < self.bound_margin < 1:
+            raise ConfigError(f"bound_margin must be in (0, 1), got {self.bound_margin}")
         if self.kind not in ALPHAS:
             raise ConfigError(f"unknown alpha kind {self.kind!r}; valid: {list(ALPHAS)}")
         if self.s_mode not in S_MODES:
@@ -54,18 +71,31 @@ class AlphaConfig:
             raise ConfigError(f"hidden widths must be >= 1, got {self.hidden}")
 
 
-def coupling_scale_shift(out, out0, u_eq, cfg: AlphaConfig, tanh):
+def squash(w, u_max, xp):
+    """σ(w) = u_max ⊙ tanh(w / u_max) (the identity when ``u_max`` is None); ``xp``: torch or numpy."""
+    return w if u_max is None else u_max * xp.tanh(w / u_max)
+
+
+def unsquash(u, u_max, margin: float, xp):
+    """σ⁻¹(u) = u_max ⊙ atanh(clip(u / u_max, ±(1 − margin))) (the identity when ``u_max`` is None)."""
+    if u_max is None:
+        return u
+    lim = 1.0 - margin
+    return u_max * xp.arctanh(xp.clip(u / u_max, -lim, lim))
+
+
+def coupling_scale_shift(out, out0, w_eq, cfg: AlphaConfig, xp):
     """(s, h) of the coupling layer from the network output ``out`` (..., 2 n_u) = (ŝ, ĥ), its value
-    at x = 0 ``out0`` (broadcastable; None when neither normalised nor anchored), the equilibrium
-    torque ``u_eq`` (broadcastable, n_u) and ``cfg``; ``tanh`` is torch.tanh or np.tanh, so the torch
-    model and the numpy deployment path evaluate one formula."""
-    m = u_eq.shape[-1]
+    at x = 0 ``out0`` (broadcastable; None when neither normalised nor anchored), the pre-activation
+    anchor ``w_eq`` (broadcastable, n_u: u_eq, or σ⁻¹(u_eq) when bounded) and ``cfg``; ``xp`` is torch
+    or numpy, so the torch model and the numpy deployment path evaluate one formula."""
+    m = w_eq.shape[-1]
     s_hat, h = out[..., :m], out[..., m:]
     if cfg.s_mode == "normalized":
         s_hat = s_hat - out0[..., :m]
     if cfg.anchored:
-        h = h - out0[..., m:] + u_eq
-    s = s_hat if cfg.s_max is None else cfg.s_max * tanh(s_hat / cfg.s_max)
+        h = h - out0[..., m:] + w_eq
+    s = s_hat if cfg.s_max is None else cfg.s_max * xp.tanh(s_hat / cfg.s_max)
     return s, h
 
 
@@ -101,25 +131,39 @@ class Alpha(nn.Module):
             )
         self.u_eq.copy_(u_eq.expand(self.n_models, self.n_u))
 
+    def _u_max(self) -> torch.Tensor | None:
+        u_max = self.config.u_max
+        return None if u_max is None else torch.tensor(u_max, dtype=torch.float64)
+
+    def w_eq(self) -> torch.Tensor:
+        """Pre-activation anchor (E, n_u): u_eq, or σ⁻¹(u_eq) for a bounded α."""
+        return unsquash(self.u_eq, self._u_max(), self.config.bound_margin, torch)
+
     def scale_shift(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(s(x), offset(x)) each (E, ..., n_u) so that u = v ⊙ exp(s) + offset."""
+        """(s(x), offset(x)) each (E, ..., n_u) so that u = σ(v ⊙ exp(s) + offset)."""
         cfg = self.config
         if self.net is None:
-            off = _bcast(self.u_eq, x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
+            off = _bcast(self.w_eq(), x) if cfg.use_u_eq else torch.zeros((), dtype=x.dtype)
             return torch.zeros(*x.shape[:-1], self.n_u, dtype=x.dtype), off.expand(*x.shape[:-1], self.n_u)
         out, out0 = self.net(x), None  # net(x) first: the autograd accumulation order is part of the result
         if cfg.s_mode == "normalized" or cfg.anchored:
             out0 = _bcast(self.net(torch.zeros(x.shape[0], 1, self.n_x, dtype=x.dtype))[:, 0], x)
-        return coupling_scale_shift(out, out0, _bcast(self.u_eq, x), cfg, torch.tanh)
+        return coupling_scale_shift(out, out0, _bcast(self.w_eq(), x), cfg, torch)
 
     def forward(self, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        s, off = self.scale_shift(x)
-        return v * torch.exp(s) + off
+        return self.apply_scale_shift(*self.scale_shift(x), v)
 
     def inverse(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """v = (u − offset(x)) ⊙ exp(−s(x)): exact inverse of forward."""
-        s, off = self.scale_shift(x)
-        return (u - off) * torch.exp(-s)
+        """v = (σ⁻¹(u) − offset(x)) ⊙ exp(−s(x)): exact inverse of forward (inside the bound's margin)."""
+        return self.invert_scale_shift(*self.scale_shift(x), u)
+
+    def apply_scale_shift(self, s: torch.Tensor, off: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        """u = σ(v ⊙ exp(s) + off) from a precomputed :meth:`scale_shift` (one network evaluation per loss)."""
+        return squash(v * torch.exp(s) + off, self._u_max(), torch)
+
+    def invert_scale_shift(self, s: torch.Tensor, off: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """v = (σ⁻¹(u) − off) ⊙ exp(−s) from a precomputed :meth:`scale_shift`."""
+        return (unsquash(u, self._u_max(), self.config.bound_margin, torch) - off) * torch.exp(-s)
 
     @torch.no_grad()
     def numpy(self, index: int = 0) -> NumpyAlpha:
@@ -134,20 +178,22 @@ class NumpyAlpha:
 
     def __init__(self, config: AlphaConfig, net: NumpyMLP | None, out0: np.ndarray | None, u_eq: np.ndarray):
         self.config, self.net, self.out0, self.u_eq = config, net, out0, u_eq
+        self.u_max = None if config.u_max is None else np.asarray(config.u_max, dtype=np.float64)
+        self.w_eq = unsquash(u_eq, self.u_max, config.bound_margin, np)
 
     def scale_shift(self, x: np.ndarray) -> tuple[np.ndarray | float, np.ndarray]:
-        """(s(x), offset(x)) with u = v ⊙ exp(s) + offset (s = 0 for the linear α)."""
+        """(s(x), offset(x)) with u = σ(v ⊙ exp(s) + offset) (s = 0 for the linear α)."""
         if self.net is None:
-            return 0.0, (self.u_eq if self.config.use_u_eq else np.zeros_like(self.u_eq))
-        return coupling_scale_shift(self.net(x), self.out0, self.u_eq, self.config, np.tanh)
+            return 0.0, (self.w_eq if self.config.use_u_eq else np.zeros_like(self.u_eq))
+        return coupling_scale_shift(self.net(x), self.out0, self.w_eq, self.config, np)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         if self.net is None:
-            return v + self.u_eq if self.config.use_u_eq else v
+            return squash(v + self.w_eq if self.config.use_u_eq else v, self.u_max, np)
         s, h = self.scale_shift(x)
-        return v * np.exp(s) + h
+        return squash(v * np.exp(s) + h, self.u_max, np)
 
     def inverse(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """v = (u − offset(x)) ⊙ exp(−s(x))."""
+        """v = (σ⁻¹(u) − offset(x)) ⊙ exp(−s(x))."""
         s, off = self.scale_shift(x)
-        return (u - off) * np.exp(-s)
+        return (unsquash(u, self.u_max, self.config.bound_margin, np) - off) * np.exp(-s)
