@@ -36,7 +36,10 @@ class LoopConfig:
     iteration budget; patience: iterations without a relative improvement of min_delta in the total
     loss before stopping (0 disables early stopping); log_every: history interval; stop_after: test
     hook — act as if interrupted once this many iterations are done; progress: show a tqdm bar
-    (``desc``, ``unit``); finite: raise FloatingPointError as soon as the loss is not finite."""
+    (``desc``, ``unit``); finite: raise FloatingPointError as soon as the loss is not finite;
+    check / check_every: ``check(state)`` runs after every ``check_every``-th iteration (counted by
+    ``state.step``) and at the end of the budget, and returning True stops the loop as converged
+    (e.g. validation with early stopping)."""
 
     lr: float = 1e-2
     max_iters: int = 1500
@@ -50,6 +53,8 @@ class LoopConfig:
     finite: bool = True
     desc: str | None = None
     unit: str = "it"
+    check: Callable[[LoopState], bool] | None = None
+    check_every: int = 0
 
     def __post_init__(self) -> None:
         if not (
@@ -59,6 +64,7 @@ class LoopConfig:
             and self.min_delta >= 0
             and self.log_every >= 1
             and self.warmup >= 0
+            and self.check_every >= 0
         ):
             raise ConfigError(
                 f"need lr > 0, max_iters >= 1, patience >= 0, min_delta >= 0, log_every >= 1; "
@@ -137,6 +143,15 @@ def _step(opt: torch.optim.Optimizer, loss_fn: Callable, lr: float) -> tuple[dic
     return terms, float(total.detach())
 
 
+def _checked(state: LoopState, cfg: LoopConfig) -> bool:
+    """Run ``cfg.check`` when it is due (every ``check_every`` steps and at the budget's end)."""
+    if cfg.check is None or not cfg.check_every:
+        return False
+    if state.step % cfg.check_every and state.step != cfg.max_iters:
+        return False
+    return bool(cfg.check(state))
+
+
 def _stopped(state: LoopState, cfg: LoopConfig, should_stop: Callable[[], bool] | None) -> bool:
     hook = cfg.stop_after is not None and state.step >= cfg.stop_after
     return hook or (should_stop is not None and should_stop())
@@ -182,6 +197,7 @@ def run(
                 bar.set_postfix({k: f"{v:.3g}" for k, v in row.items() if k != "step"}, refresh=False)
             state.step += 1
             bar.update(1)
+            done = _checked(state, cfg) or done
             state.status = "converged" if done else state.status
     finally:
         bar.close()
