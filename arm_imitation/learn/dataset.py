@@ -154,6 +154,7 @@ def _episode(rec, plant: dict, space: str) -> dict:
         "u_expert": np.asarray(rec.tau_expert, dtype=np.float64),
         "demo": k,
         "clean": clean,
+        "tag": str(meta.get("episode", "clean")),
     }
 
 

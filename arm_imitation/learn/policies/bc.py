@@ -80,9 +80,10 @@ def build(config: dict) -> BC:
     return BC(BCConfig(**config["model"]))
 
 
-def loss_fn(model: BC, batch: dict[str, torch.Tensor]):
-    """Closure of the per-model MSE on the expert labels of every valid sample of ``batch``."""
-    x, u, mask = batch["X"], batch["U_label"], batch["mask"]
+def loss_fn(model: BC, batch: dict[str, torch.Tensor], losses=None):
+    """Closure of the per-model MSE on the expert labels of every valid sample of ``batch`` (of its
+    ``labelled`` samples on a masked batch); ``losses`` (M2's step losses) does not apply to BC."""
+    x, u, mask = batch["X"], batch["U_label"], batch.get("labelled", batch["mask"])
     E = model.n_models
     xs, us = x[mask].reshape(E, -1, x.shape[-1]), u[mask].reshape(E, -1, u.shape[-1])
     return lambda: model.loss_terms(xs, us)
@@ -92,10 +93,20 @@ def init_from_data(model: BC, batch: dict[str, torch.Tensor]) -> None:
     """BC starts from its seeded random weights."""
 
 
+def policy_torque(model: BC, x_n: torch.Tensor) -> torch.Tensor:
+    """u_n (E, P, m) from x_n (E, P, n_x), differentiable in the parameters."""
+    return model.torque(x_n)
+
+
 @torch.no_grad()
 def torch_policy(model: BC, x_n: torch.Tensor) -> torch.Tensor:
     """u_n (E, P, m) from x_n (E, P, n_x)."""
-    return model.torque(x_n)
+    return policy_torque(model, x_n)
+
+
+def closed_loop(model: BC, x0_n: np.ndarray, T: int) -> None:
+    """BC has no model of its own closed loop."""
+    return None
 
 
 @dataclass(frozen=True)

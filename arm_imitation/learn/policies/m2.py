@@ -59,15 +59,34 @@ def build(config: dict) -> M2:
     return model
 
 
-def loss_fn(model: M2, batch: dict[str, torch.Tensor]):
-    """Closure of M2's per-model loss terms (Eq. 26 plus the torque-space term) on ``batch``."""
-    return lambda: model.loss_terms(batch["X"], batch["mask"], U=batch["U"], U_label=batch["U_label"])
+def loss_fn(model: M2, batch: dict[str, torch.Tensor], losses=None):
+    """Closure of M2's per-model loss terms on ``batch``: Eq. 26 plus the torque-space term on a
+    padded batch (``losses`` None), or :func:`arm_imitation.koopman.multistep.loss_terms` with the
+    :class:`~arm_imitation.koopman.multistep.StepLosses` ``losses`` on a masked batch."""
+    if losses is None:
+        return lambda: model.loss_terms(batch["X"], batch["mask"], U=batch["U"], U_label=batch["U_label"])
+    from arm_imitation.koopman.multistep import loss_terms
+
+    return lambda: loss_terms(model, batch, losses)
+
+
+def policy_torque(model: M2, x_n: torch.Tensor) -> torch.Tensor:
+    """u_n = α(x_n, K φ(x_n)): (E, P, n_x) -> (E, P, m), differentiable in the parameters."""
+    return model.policy(x_n)
 
 
 @torch.no_grad()
 def torch_policy(model: M2, x_n: torch.Tensor) -> torch.Tensor:
     """u_n = α(x_n, K φ(x_n)): (E, P, n_x) -> (E, P, m)."""
-    return model.policy(x_n)
+    return policy_torque(model, x_n)
+
+
+@torch.no_grad()
+def closed_loop(model: M2, x0_n: np.ndarray, T: int) -> np.ndarray:
+    """The model's own closed loop x̂_t = φ_L(A_CLᵗ φ(x̂_0)), t = 0..T−1, of model 0 in normalised
+    units: x0_n (B, n_x) -> (B, T, n_x)."""
+    x0 = torch.from_numpy(np.ascontiguousarray(x0_n, dtype=np.float64))[None]
+    return model.simulate(x0.expand(model.n_models, *x0.shape[1:]), T)[0].numpy()
 
 
 @dataclass(frozen=True)
@@ -114,7 +133,9 @@ def init_from_data(model: M2, batch: dict[str, torch.Tensor], rho_max: float = 0
 
     (A, B) from z̃_{t+1} ≈ A z̃_t + B ṽ_t, K from ṽᴸ_t ≈ K z̃_t, then A_CL = A + BK shrunk to
     ρ ≤ rho_max and A := A_CL − BK, written through the converse parameterisation. A learned
-    decoder starts as the exact projection (see init_decoder_as_projection).
+    decoder starts as the exact projection (see init_decoder_as_projection). On a masked batch
+    (``learn.batches``) the transitions are its ``ident`` ones and K fits its ``labelled`` samples;
+    on a padded batch every valid transition and sample.
     """
     init_decoder_as_projection(model)
     from arm_imitation.koopman.converse import least_squares_A, least_squares_AB, shrink_to_schur
@@ -122,12 +143,13 @@ def init_from_data(model: M2, batch: dict[str, torch.Tensor], rho_max: float = 0
     X, mask = batch["X"], batch["mask"]
     Z = model.encode(X)
     V, VL = model.alpha.inverse(X, batch["U"]), model.alpha.inverse(X, batch["U_label"])
-    pair = mask[..., 1:] & mask[..., :-1]
+    pair = batch["ident"][..., :-1] if "ident" in batch else mask[..., 1:] & mask[..., :-1]
+    labelled = batch.get("labelled", mask)
     E = X.shape[0]
     flat = lambda t, msk: t[msk].reshape(E, -1, t.shape[-1])  # noqa: E731
     z0, z1, v0 = flat(Z[:, :, :-1], pair), flat(Z[:, :, 1:], pair), flat(V[:, :, :-1], pair)
     A, B = least_squares_AB(z0, v0, z1, ridge)
-    K = least_squares_A(flat(Z, mask), flat(VL, mask), ridge)  # (E, m, N): vᴸ ≈ K z
+    K = least_squares_A(flat(Z, labelled), flat(VL, labelled), ridge)  # (E, m, N): vᴸ ≈ K z
     A_cl = shrink_to_schur(A + B @ K, rho_max)
     model.set_matrices(A_cl - B @ K, B, K)
 
