@@ -137,9 +137,14 @@ class ComputedTorqueExpert:
 
     def command(self, ref: JointReference, k: int, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Unclipped expert torque (2,) N m at step ``k`` for measured ``q``, ``qd`` (2,)."""
+        qdd_ff = (ref.qd[k + 1] - ref.qd[k]) / self.config.control_period
+        return self.command_at(ref.q[k], ref.qd[k], qdd_ff, q, qd)
+
+    def command_at(self, q_ref, qd_ref, qdd_ff, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Unclipped torque (2,) N m of the law for one reference sample (q_ref, qd_ref (2,) rad, rad/s)
+        and feed-forward acceleration qdd_ff (2,) rad/s² at the measured ``q``, ``qd`` (2,)."""
         cfg = self.config
-        qdd_ff = (ref.qd[k + 1] - ref.qd[k]) / cfg.control_period
-        qacc = qdd_ff + cfg.kp * (ref.q[k] - q) + cfg.kd * (ref.qd[k] - qd)
+        qacc = qdd_ff + cfg.kp * (q_ref - q) + cfg.kd * (qd_ref - qd)
         half = 0.5 * cfg.control_period
         return self.torque(q + half * qd + 0.5 * half**2 * qacc, qd + half * qacc, qacc)
 
