@@ -8,21 +8,29 @@ fingerprint, hyper-parameters).
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from arm_imitation import __version__
 from arm_imitation.errors import ConfigError
 from arm_imitation.learn.policies import METHODS
-from arm_imitation.settings import check_choices, finite_numbers, option
-from arm_imitation.task.lasa import SHAPES
+from arm_imitation.settings import check_choices, option
 from arm_imitation.task.state import STATE_SPACES
 
 ALPHAS = ("coupling", "linear")
 DECODERS = ("learned", "projection")
 S_MODES = ("normalized", "free")
 INITS = ("ls", "random")
+STEP_MODES = ("one_step", "multi_step", "both")  # = koopman.multistep.STEP_MODES (not imported: no torch here)
+CL_MASKS = ("all", "label")
+AGG_USES = ("both", "ident", "imit")
+AGG_LABELS = ("time", "phase")
+LR_SCHEDULES = ("constant", "cosine")
+GAIN_WHERE = ("all", "rest")
 
 if TYPE_CHECKING:
     from arm_imitation.learn.dataset import DemoData
@@ -60,17 +68,84 @@ class TrainSettings:
     progress: bool = option(True, "show a progress bar")
     plots: bool = option(True, "draw the loss curves into loss.png")
     stop_after: int | None = option(None, "test hook: behave as interrupted after this many iterations", cli=False)
+    # Closed-loop imitation options (learn/rounds.py). Each default keeps the paper's recipe above.
+    loss_closed_loop: str = option(
+        "one_step",
+        "M2 closed-loop term: the paper's one-step |z̃⁺ − A_CL z̃|², multi-step A_CL simulation windows "
+        "(|z̃_{s+t} − A_CLᵗ z̃_s|², as M1), or both",
+        choices=STEP_MODES,
+    )
+    loss_identification: str = option(
+        "one_step",
+        "M2 (A, B) identification: the paper's one-step J_SE', multi-step windows under the executed torques, or both",
+        choices=STEP_MODES,
+    )
+    c_cl_ms: float = option(1.0, "weight of the multi-step closed-loop term (times c2)")
+    c_id_ms: float = option(1.0, "weight of the multi-step identification term (times c1)")
+    cl_window_starts: int = option(2, "multi-step closed-loop windows per episode (starts 0, step, 2·step, ...)")
+    cl_window_step: int = option(5, "samples between the starts of two closed-loop windows")
+    id_horizon: int = option(10, "transitions per multi-step identification window")
+    id_stride: int = option(2, "samples between two identification windows")
+    cl_mask: str = option(
+        "all",
+        "closed-loop terms on every episode (the paper), or only on episodes whose applied torque is "
+        "the expert's label ('label': not the torque-noise, on-policy or rest episodes)",
+        choices=CL_MASKS,
+    )
+    alpha_bound: bool = option(
+        False, "M2: bounded α, u = u_max tanh(w / u_max): the policy's torque inside the actuator limits"
+    )
+    rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
+    rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
+    rounds: int = option(0, "on-policy aggregation rounds (DAgger) after the first fit (0: none)")
+    round_iters: int = option(300, "Adam iterations of each aggregation round")
+    agg_perturbed: int = option(2, "aggregation: perturbed starts per training demo and round")
+    agg_pushes: int = option(1, "aggregation: pushes per training demo and round (besides the nominal start)")
+    agg_use: str = option(
+        "both", "what the on-policy episodes feed: identification and imitation, or one of them", choices=AGG_USES
+    )
+    agg_label: str = option(
+        "time",
+        "on-policy label: the expert at the same time index, or at the nearest reference sample ('phase')",
+        choices=AGG_LABELS,
+    )
+    agg_recovery: int = option(0, "control steps of expert recovery episodes from visited states (0: none)")
+    agg_recovery_every: int = option(15, "one recovery episode every this many samples of an on-policy rollout")
+    lr_schedule: str = option(
+        "constant", "step size per round: constant lr (after the warm-up), or a cosine decay", choices=LR_SCHEDULES
+    )
+    lr_final_ratio: float = option(0.05, "cosine schedule: the step size at the end of a round, relative to lr")
+    round_lr_ratio: float = option(0.3, "cosine schedule: the step size at the start of rounds >= 1, relative to lr")
+    c_gain: float = option(0.0, "weight of the feedback-gain term |(J_π − J_expert) P⊥|² (0: none)")
+    gain_samples: int = option(512, "recorded samples with feedback-gain labels")
+    gain_where: str = option(
+        "all", "gain labels on every recorded sample, or only where the reference is at rest", choices=GAIN_WHERE
+    )
+    val_demo: int | None = option(
+        None,
+        "validation demo for early stopping and best-checkpoint selection, neither trained on nor scored "
+        "(-1: the highest demo below the held-out one; default: no validation)",
+        metavar="K",
+    )
+    val_every: int = option(50, "iterations between two validation checks")
+    val_patience: int = option(8, "validation checks without improvement before a round stops")
 
     def __post_init__(self) -> None:
         check_choices(self)
-        c = (self.c1, self.c2, self.c3, self.c4)
+        c = (self.c1, self.c2, self.c3, self.c4, self.c_cl_ms, self.c_id_ms, self.c_gain)
         if min(c) < 0:
-            raise ConfigError(f"loss weights c1..c4 must be >= 0, got {c}")
+            raise ConfigError(f"loss weights c1..c4, c_cl_ms, c_id_ms, c_gain must be >= 0, got {c}")
         if self.s_max is not None and not self.s_max > 0:
             raise ConfigError(f"s_max must be > 0 (or None for an unbounded s), got {self.s_max}")
         if self.n_z < 4 or self.threads < 1:
             raise ConfigError(f"need n_z >= 4 (the state dimension) and threads >= 1, got {self.n_z}, {self.threads}")
         self.loop_config()  # validates lr, max_iters, patience, min_delta
+        _check_counts(self)
+
+    def extended(self) -> bool:
+        """True when any closed-loop imitation option is off its default (training then runs
+        :mod:`arm_imitation.learn.rounds`; with every default the paper's recipe runs unchanged)."""
+        return any(getattr(self, name) != default for name, default in _DEFAULTS.items())
 
     def loop_config(self):
         """The optimisation loop's settings."""
@@ -84,6 +159,34 @@ class TrainSettings:
         return f"{shape}_{tag}_s{self.seed}"
 
 
+_FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
+EXTENDED_FIELDS = tuple(_FIELDS[_FIELDS.index("stop_after") + 1 :])
+"""The closed-loop imitation options (declared after ``stop_after``), stored in config.json["training"]."""
+_SWITCHES = ("loss_closed_loop", "loss_identification", "cl_mask", "alpha_bound", "rest_per_demo", "rounds")
+_SWITCHES += ("lr_schedule", "c_gain", "val_demo")
+_DEFAULTS = {name: TrainSettings.__dataclass_fields__[name].default for name in _SWITCHES}
+
+
+def _check_counts(s: TrainSettings) -> None:
+    """ConfigError naming every closed-loop imitation option outside its range."""
+    at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
+    at_least_one += ("agg_recovery_every", "gain_samples", "val_every", "val_patience")
+    at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
+    bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
+    bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
+    bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
+    bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
+    bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
+    bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
+    if bad:
+        raise ConfigError("need " + ", ".join(bad))
+
+
+def training_fields(s: TrainSettings) -> dict:
+    """The closed-loop imitation options of a run, as stored in config.json["training"] (JSON-ready)."""
+    return {name: getattr(s, name) for name in EXTENDED_FIELDS}
+
+
 def model_fields(s: TrainSettings) -> dict:
     """Fields of the model's config dataclass, JSON-serialisable (from the policy registry)."""
     from arm_imitation.learn import policies
@@ -92,7 +195,19 @@ def model_fields(s: TrainSettings) -> dict:
 
 
 def make_run_config(s: TrainSettings, data: DemoData) -> dict:
-    """The JSON config of a run (config.json minus the checkpoint module's own fields)."""
+    """The JSON config of a run (config.json minus the checkpoint module's own fields); with any
+    closed-loop imitation option on (:meth:`TrainSettings.extended`) also its ``training`` block, and
+    for a bounded α the bound u_max in normalised units (the actuator limits / u_scale)."""
+    config = _run_config(s, data)
+    if s.extended():
+        config["training"] = training_fields(s)
+    if s.method == "m2" and s.alpha_bound:
+        limits = np.asarray(data.plant_facts["torque_limits"], dtype=np.float64)
+        config["model"]["alpha"]["u_max"] = (limits / data.norm.u_scale).tolist()
+    return config
+
+
+def _run_config(s: TrainSettings, data: DemoData) -> dict:
     return {
         "method": s.method,
         "alpha": s.alpha if s.method == "m2" else None,
@@ -136,67 +251,3 @@ def resume_key(config: dict) -> dict:
     key["hyper"].pop("max_iters", None)
     key["data"].pop("demo_dir", None)  # the fingerprint identifies the data wherever it lives
     return key
-
-
-def _matrix(v, rows: int, cols: int) -> bool:
-    return isinstance(v, list) and len(v) == rows and all(finite_numbers(r, cols) for r in v)
-
-
-def _files(v) -> bool:
-    return isinstance(v, list) and all(
-        isinstance(f, dict) and isinstance(f.get("name"), str) and isinstance(f.get("sha256"), str) for f in v
-    )
-
-
-_RUN_CONFIG_RULES = (
-    ("method", "one of " + str(list(METHODS)), lambda v: v in METHODS),
-    ("state_space", "one of " + str(list(STATE_SPACES)), lambda v: v in STATE_SPACES),
-    ("alpha", f"null or one of {list(ALPHAS)}", lambda v: v is None or v in ALPHAS),
-    ("linear_offset", "null, true or false", lambda v: v is None or isinstance(v, bool)),
-    ("model", "an object", lambda v: isinstance(v, dict)),
-    ("normalization.x_scale", "4 finite numbers > 0", lambda v: finite_numbers(v, 4, positive=True)),
-    ("normalization.u_scale", "2 finite numbers > 0", lambda v: finite_numbers(v, 2, positive=True)),
-    ("u_eq", "2 finite numbers", lambda v: finite_numbers(v, 2)),
-    ("u_eq_n", "2 finite numbers", lambda v: finite_numbers(v, 2)),
-    ("plant.shape", "a LASA shape name", lambda v: v in SHAPES),
-    ("plant.variant", "a string", lambda v: isinstance(v, str)),
-    (
-        "plant.joint_names",
-        "2 strings",
-        lambda v: isinstance(v, list) and len(v) == 2 and all(isinstance(x, str) for x in v),
-    ),
-    ("plant.q_goal", "2 finite numbers", lambda v: finite_numbers(v, 2)),
-    ("plant.goal_xy", "2 finite numbers", lambda v: finite_numbers(v, 2)),
-    ("plant.task_map", "a 5 x 2 matrix of finite numbers", lambda v: _matrix(v, 5, 2)),
-    ("plant.torque_limits", "2 finite numbers > 0", lambda v: finite_numbers(v, 2, positive=True)),
-    ("plant.control_period", "a number > 0", lambda v: finite_numbers([v], 1, positive=True)),
-    ("hyper.seed", "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
-    (
-        "data.holdout",
-        "a list of demo indices >= 0",
-        lambda v: (
-            isinstance(v, list) and all(isinstance(k, int) and not isinstance(k, bool) and 0 <= k < 10**6 for k in v)
-        ),
-    ),
-    ("data.files", "a list of {name, sha256}", _files),
-    ("data.demo_dir", "null or a path string", lambda v: v is None or (isinstance(v, str) and "\0" not in v)),
-)
-
-
-def run_config_problems(config: dict) -> list[str]:
-    """Every field of a run config (config.json) that is missing or not what loading and evaluation
-    read (types, lengths, finiteness, scales > 0, a LASA shape); [] when all are sound."""
-    out = []
-    for path, want, ok in _RUN_CONFIG_RULES:
-        node, present = config, True
-        for key in path.split("."):
-            if not isinstance(node, dict) or key not in node:
-                present = False
-                break
-            node = node[key]
-        if not present:
-            out.append(f"{path}: missing (expected {want})")
-        elif not ok(node):
-            shown = repr(node)
-            out.append(f"{path}: {shown[:60] + '...' if len(shown) > 60 else shown} (expected {want})")
-    return out

@@ -100,7 +100,7 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
 
     expected: optional nested dict of config values that must match (e.g. {"method": "m2",
     "plant": {"variant": "vertical"}}); any difference raises CheckpointError listing it. The
-    config's own digest, its fields (:func:`~arm_imitation.learn.config.run_config_problems`), and
+    config's own digest, its fields (:func:`~arm_imitation.learn.config_checks.run_config_problems`), and
     the weights' SHA-256 and tensor manifest are always checked. verify: compare the numpy fast path
     with the torch model on random states (refuse if they differ by > 1e-9 relative). An M2 run's
     certificate.json is required and recomputed from the weights: any stored number, matrix or the
@@ -108,7 +108,7 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
     """
     from arm_imitation.learn import policies
     from arm_imitation.learn.checkpoint import load_policy_files, read_json
-    from arm_imitation.learn.config import run_config_problems
+    from arm_imitation.learn.config_checks import run_config_problems
     from arm_imitation.learn.metrics import certificate_problems
 
     run_dir = Path(run_dir)

@@ -6,7 +6,10 @@
 metrics.json, certificate.json (M2), loss.png (unless ``settings.plots`` is off) and
 resume.safetensors/resume.json, committed together under a lock
 (:class:`arm_imitation.rundir.RunCommit`): the output folder is checked before any work, and a run
-that diverged or changed nothing (:mod:`arm_imitation.learn.health`) is not written at all.
+that diverged or changed nothing (:mod:`arm_imitation.learn.health`) is not written at all. With
+any closed-loop imitation option on (:meth:`TrainSettings.extended`) the fit is
+:class:`arm_imitation.learn.rounds.RoundsTrainer` (validation split, masked / multi-step losses,
+aggregation rounds); with the defaults it is the paper's recipe, unchanged.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from arm_imitation import __version__
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.koopman.fit import LoopState, run
-from arm_imitation.learn import health, policies
+from arm_imitation.learn import health, policies, rounds
 from arm_imitation.learn.checkpoint import (
     config_mismatches,
     load_resume,
@@ -91,29 +94,53 @@ def train(
     t0 = time.perf_counter()
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
+    rounds.check_resumable(settings, resume)
     check_output_dir(settings.out if settings.out is not None else RUNS_ROOT)  # before any work
     torch.set_num_threads(settings.threads)
-    data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=settings.holdout))
+    test, validation = rounds.split_demos(settings) if settings.val_demo is not None else (settings.holdout, ())
+    holdout = settings.holdout if not validation else tuple(sorted({*test, *validation}))
+    data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=holdout))
     out = settings.out or default_run_dir(settings, data.shape)
     with RunCommit(out, "resume" if resume else "overwrite" if overwrite else "new") as commit:
-        return _train_into(commit, dataclasses.replace(settings, out=out), data, resume, flag, t0)
+        config = make_run_config(settings, data)
+        if validation:
+            config["data"]["holdout"], config["data"]["validation"] = list(test), list(validation)
+        return _train_into(commit, dataclasses.replace(settings, out=out), config, data, resume, flag, t0)
 
 
-def _train_into(commit: RunCommit, settings: TrainSettings, data, resume: bool, flag, t0: float) -> tuple[int, dict]:
-    """Fit, check, then write every run file into the commit's stage."""
-    config = make_run_config(settings, data)
+def _fit(settings: TrainSettings, config: dict, data, model, opt, start: tuple, flag):
+    """(state, health baseline, timing) of the fit from ``start`` = (loop state, saved health record,
+    resumed?): the paper's recipe, or :mod:`.rounds`."""
+    (state, saved, resume), kind = start, policies.kind(settings.method)
+    if settings.extended():
+        trainer = rounds.RoundsTrainer(settings, config, data, model, opt)
+        if settings.init == "ls":
+            trainer.init_from_data()
+        base = health.baseline(kind, model, data, state.step, saved)
+        t0, c0 = time.perf_counter(), time.process_time()
+        with interrupt_handlers(flag or StopFlag()) as stop:
+            state = trainer.run(stop.is_set)
+        loop_s, state.elapsed_s = state.elapsed_s, trainer.setup_s + time.perf_counter() - t0
+        timing = {**trainer.timing(loop_s), "loop_ms_per_iter": 1e3 * loop_s / max(state.step, 1)}
+        return state, base, {**timing, "cpu_total_s": time.process_time() - c0}
+    batch = policies.expand(padded(data.train_episodes, data.norm), config["model"]["n_models"])
+    if not resume and settings.init == "ls":
+        kind.init_from_data(model, batch)
+    base = health.baseline(kind, model, data, state.step, saved)
+    with interrupt_handlers(flag or StopFlag()) as stop:
+        state = run(model, opt, kind.loss_fn(model, batch), state, settings.loop_config(), stop.is_set)
+    return state, base, {}
+
+
+def _train_into(commit: RunCommit, settings: TrainSettings, config: dict, data, resume: bool, flag, t0: float):
+    """Fit, check, then write every run file into the commit's stage; (exit code, metrics)."""
     kind = policies.kind(settings.method)
     torch.manual_seed(settings.seed)
     model = kind.build(config)
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     state, saved = _resume(commit.out, config, model, opt) if resume else (LoopState(), {})
-    batch = policies.expand(padded(data.train_episodes, data.norm), config["model"]["n_models"])
-    if not resume and settings.init == "ls":
-        kind.init_from_data(model, batch)
-    base = health.baseline(kind, model, data, state.step, saved)
     t_setup = time.perf_counter() - t0
-    with interrupt_handlers(flag or StopFlag()) as stop:
-        state = run(model, opt, kind.loss_fn(model, batch), state, settings.loop_config(), stop.is_set)
+    state, base, timing = _fit(settings, config, data, model, opt, (state, saved, resume), flag)
     health.check(kind, model, data, base, state.step, state.history)
     stage = commit.stage()
     resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())
@@ -122,7 +149,8 @@ def _train_into(commit: RunCommit, settings: TrainSettings, data, resume: bool, 
     record = {"initial_heldout_rmse_nm": base.heldout_rmse}
     meta = {"config": resume_key(config), "optimizer": opt_meta, "loop": state.to_dict(), "health": record}
     save_resume(stage, tensors, meta)
-    metrics = _write_outputs(stage, config, model, data, state, {"setup_s": t_setup, "threads": settings.threads})
+    timing = {"setup_s": t_setup, "threads": settings.threads, **timing}
+    metrics = _write_outputs(stage, config, model, data, state, timing)
     if settings.plots and state.history:
         from arm_imitation.viz.figures import loss_curves
 

@@ -1,0 +1,277 @@
+"""Training with the closed-loop imitation options: masked and multi-step losses, rest episodes,
+validation selection, feedback-gain labels and on-policy aggregation rounds.
+
+``learn.training.train`` runs this when :meth:`TrainSettings.extended` (any such option on); with
+every default the paper's recipe runs there unchanged. Flow (one shape, one seed):
+
+1. Split (:func:`split_demos`): the test holdout (``--holdout``, default the highest demo) and the
+   validation demo (``--val-demo``) are both kept out of training; config.json records
+   ``data.holdout`` (what rollout-policy scores) and ``data.validation`` apart.
+2. Episodes: the recorded training episodes, plus ``rest_per_demo`` zero-torque rest episodes per
+   training demo (M2), in one masked batch (:mod:`arm_imitation.learn.batches`).
+3. Fit: the least-squares start (M2), then full-batch Adam through the package's one loop
+   (:func:`arm_imitation.koopman.fit.run`) with a constant or cosine step size per round; every
+   ``val_every`` iterations the validation score of the current policy on the real arm
+   (:class:`~arm_imitation.learn.validation.Validator`) keeps the best checkpoint, and a round stops
+   after ``val_patience`` checks without improvement, at its budget, or on a loss plateau.
+4. Rounds r = 1..``rounds``: from the best checkpoint so far, the policy runs on the arm from
+   training-side starts (:func:`arm_imitation.learn.aggregation.collect`), the labelled episodes join
+   the data, and Adam continues for ``round_iters`` iterations (selection continues).
+5. The selected checkpoint is what the run saves. BC takes the same path (its imitation sees every
+   labelled sample, aggregated ones included): BC with the same on-policy data.
+
+Not resumable (``--resume`` is refused); deterministic for a fixed thread count.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import torch
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.fit import LoopConfig, LoopState, run, warmup_cosine
+from arm_imitation.learn import policies
+from arm_imitation.learn.batches import BatchConfig, masked_batch, to_torch
+from arm_imitation.learn.config import TrainSettings
+
+
+def split_demos(settings: TrainSettings) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(test holdout, validation demos) of the recorded clean demos in ``settings.demo_dir``."""
+    from arm_imitation.data.recorder import parse_episode_file
+    from arm_imitation.learn.dataset import resolve_holdout
+    from arm_imitation.learn.validation import resolve_validation
+
+    parsed = [parse_episode_file(p.name) for p in Path(settings.demo_dir).glob("demo_*.mcap")]
+    present = sorted({k for k, tag in filter(None, parsed) if tag == "clean"})
+    test = resolve_holdout(present, settings.holdout)
+    return test, resolve_validation(settings.val_demo, present, test)
+
+
+def round_schedule(settings: TrainSettings, r: int, begin: int, end: int):
+    """LoopConfig.schedule of round r (iterations begin..end−1): None for a constant step size (the
+    loop's warm-up), else a cosine from 1 (round 0, after the warm-up) or ``round_lr_ratio`` (later
+    rounds) down to ``lr_final_ratio`` at the round's last iteration."""
+    if settings.lr_schedule == "constant":
+        return None
+    hi, lo = (1.0 if r == 0 else settings.round_lr_ratio), settings.lr_final_ratio
+    warm = settings.warmup if r == 0 else 0
+    return lambda step: hi * warmup_cosine(step - begin, end - begin, warm, lo / hi)
+
+
+def numpy_policy(config: dict, model):
+    """The deployed numpy Policy of the model being trained (no certificate; for rollouts on the arm)."""
+    from arm_imitation.learn.deploy import Policy
+
+    return Policy(config, policies.kind(config["method"]).fast_policy(config, model))
+
+
+class Selection:
+    """LoopConfig.check of the validation: scores the current policy, keeps the best parameters and
+    stops a round after ``patience`` checks without improvement."""
+
+    def __init__(self, validator, config: dict, model, patience: int) -> None:
+        self.validator, self.config, self.model, self.patience = validator, config, model, patience
+        self.best, self.state, self.where, self.bad, self.round = math.inf, None, None, 0, 0
+        self.history: list[dict] = []
+
+    def start_round(self, r: int) -> None:
+        self.round, self.bad = r, 0
+
+    def __call__(self, state: LoopState) -> bool:
+        sc = self.validator.score(numpy_policy(self.config, self.model))
+        self.history.append({"round": self.round, "step": state.step, **sc})
+        if sc["score"] < self.best:
+            self.best, self.bad, self.where = sc["score"], 0, {"round": self.round, "step": state.step}
+            self.state = copy.deepcopy(self.model.state_dict())
+        else:
+            self.bad += 1
+        return self.bad >= self.patience
+
+    def restore(self) -> None:
+        if self.state is not None:
+            self.model.load_state_dict(self.state)
+
+
+class RoundsTrainer:
+    """The flow of the module docstring for one model (see :func:`arm_imitation.learn.training.train`)."""
+
+    def __init__(self, settings: TrainSettings, config: dict, data, model, opt) -> None:
+        t0 = time.perf_counter()
+        self.s, self.config, self.data, self.model, self.opt = settings, config, data, model, opt
+        self.kind = policies.kind(settings.method)
+        self.plant, self.m2 = data.plant, settings.method == "m2"
+        self.sides = self._sides()
+        self.episodes = list(data.train_episodes) + self._rest()
+        self.selection = self._selection()
+        self.gains = self._gain_targets()
+        self.log: list[dict] = []
+        self.batch = self._batch()
+        self.setup_s = time.perf_counter() - t0
+
+    def _sides(self):
+        s = self.s
+        if not (s.rounds > 0 or (s.rest_per_demo > 0 and self.m2) or s.c_gain > 0):
+            return []
+        from arm_imitation.learn.aggregation import training_sides
+
+        return training_sides(Path(s.demo_dir), self.data.train_demos, self.plant)
+
+    def _rest(self) -> list[dict]:
+        if not (self.m2 and self.s.rest_per_demo > 0):
+            return []
+        from arm_imitation.learn.aggregation import rest_episodes
+
+        return rest_episodes(self.plant, self.sides, self._state_fn(), self.s.rest_per_demo, self.s.rest_duration)
+
+    def _state_fn(self):
+        from arm_imitation.task.state import state_from_joints
+
+        facts = self.data.plant_facts
+        return lambda q, qd: state_from_joints(q, qd, self.data.state, facts["q_goal"], facts["task_map"])
+
+    def _selection(self) -> Selection | None:
+        val = self.config["data"].get("validation") or []
+        if not val:
+            return None
+        from arm_imitation.data.writer import read_demo
+        from arm_imitation.eval.scenarios import demo_case
+        from arm_imitation.learn.validation import Validator
+
+        recs = {k: read_demo(Path(self.s.demo_dir) / f"demo_{k}.mcap") for k in val}
+        cases = [demo_case(k, r.q, r.qd, self.plant) for k, r in recs.items()]
+        return Selection(Validator(self.plant, cases), self.config, self.model, self.s.val_patience)
+
+    def _gain_targets(self) -> dict | None:
+        if self.s.c_gain <= 0:
+            return None
+        from arm_imitation.learn.gain_labels import gain_targets
+
+        labs = {sd.case.index: {"path": sd.labeller, "goal": sd.goal_labeller} for sd in self.sides}
+        q_goal = self.data.plant_facts["q_goal"]
+        gt = gain_targets(
+            self.data.train_episodes, labs, self.data.norm, q_goal, self.s.gain_samples, self.s.seed, self.s.gain_where
+        )
+        E = self.config["model"]["n_models"]
+        return {k: torch.from_numpy(v).expand(E, *v.shape) for k, v in gt.items()}
+
+    def _batch(self) -> dict:
+        s = self.s
+        multi_id = s.loss_identification != "one_step"
+        cfg = BatchConfig(
+            s.cl_mask, (s.cl_window_starts, s.cl_window_step), s.id_horizon if multi_id else 0, s.id_stride
+        )
+        return to_torch(masked_batch(self.episodes, self.data.norm, cfg), self.config["model"]["n_models"])
+
+    def init_from_data(self) -> None:
+        """The policy kind's data-driven start on the first round's batch."""
+        self.kind.init_from_data(self.model, self.batch)
+
+    def _loss(self):
+        from arm_imitation.koopman.multistep import StepLosses
+
+        s, kind, model = self.s, self.kind, self.model
+        losses = StepLosses(s.loss_closed_loop, s.loss_identification, s.c_cl_ms, s.c_id_ms) if self.m2 else None
+        base = kind.loss_fn(model, self.batch, losses)
+        if self.gains is None:
+            return base
+        from arm_imitation.learn.gain_labels import gain_loss
+
+        def with_gain() -> dict:
+            terms = base()
+            terms["gain"] = gain_loss(lambda x: kind.policy_torque(model, x), self.gains)
+            terms["total"] = terms["total"] + s.c_gain * terms["gain"]
+            return terms
+
+        return with_gain
+
+    def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:
+        """The settings' loop config for round r (iterations begin..end−1), with its schedule and the check."""
+        return dataclasses.replace(
+            self.s.loop_config(),
+            max_iters=end,
+            schedule=round_schedule(self.s, r, begin, end),
+            check=self.selection,
+            check_every=self.s.val_every if self.selection is not None else 0,
+        )
+
+    def _aggregate(self, r: int) -> None:
+        """Collect round r's on-policy episodes with the best policy so far and rebuild the batch."""
+        from arm_imitation.learn.aggregation import AggregationConfig, collect
+
+        s, t0 = self.s, time.perf_counter()
+        if self.selection is not None:
+            self.selection.restore()
+        agg = AggregationConfig(
+            n_perturbed=s.agg_perturbed,
+            n_pushes=s.agg_pushes,
+            label_mode=s.agg_label,
+            use=s.agg_use,
+            recovery_steps=s.agg_recovery,
+            recovery_every=s.agg_recovery_every,
+        )
+        new = collect(self.plant, numpy_policy(self.config, self.model), self.sides, agg, r)
+        self.episodes += new
+        self.batch = self._batch()
+        self.log[-1].update(collected_episodes=len(new), collect_s=time.perf_counter() - t0)
+
+    def run(self, should_stop) -> LoopState:
+        """Every round (see the module docstring); the selected parameters are loaded at the end."""
+        state = LoopState()
+        for r in range(self.s.rounds + 1):
+            if r:
+                self._aggregate(r - 1)
+            t0, begin = time.perf_counter(), state.step
+            end = begin + (self.s.max_iters if r == 0 else self.s.round_iters)
+            state.best, state.since_best = math.inf, 0
+            if self.selection is not None:
+                self.selection.start_round(r)
+            state = run(self.model, self.opt, self._loss(), state, self._loop_config(r, begin, end), should_stop)
+            samples = int(sum(len(e["x"]) for e in self.episodes))
+            self.log.append(
+                {
+                    "round": r,
+                    "episodes": len(self.episodes),
+                    "samples": samples,
+                    "end_step": state.step,
+                    "status": state.status,
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+            if state.status == "interrupted":
+                break
+            self._final_check(state)
+        if self.selection is not None:
+            self.selection.restore()
+        return state
+
+    def _final_check(self, state: LoopState) -> None:
+        """Validate a round that ended between two checks (a loss plateau)."""
+        sel = self.selection
+        if sel is not None and (not sel.history or sel.history[-1]["step"] != state.step):
+            sel(state)
+
+    def timing(self, loop_s: float) -> dict:
+        """metrics.json's timing fields of the fit (rounds, validation history, the selected checkpoint)."""
+        sel = self.selection
+        return {
+            "data_setup_s": self.setup_s,
+            "loop_wall_s": loop_s,
+            "rounds": self.log,
+            "validation": sel.history if sel is not None else [],
+            "selected": None if sel is None else {"score": sel.best, **(sel.where or {})},
+        }
+
+
+def check_resumable(settings: TrainSettings, resume: bool) -> None:
+    """ConfigError for ``--resume`` with any closed-loop imitation option on."""
+    if resume and settings.extended():
+        raise ConfigError(
+            "--resume is not supported with the closed-loop imitation options (multi-step or masked losses, "
+            "bounded α, rest episodes, aggregation rounds, validation, lr schedule, gain labels); "
+            "rerun with --overwrite"
+        )

@@ -1,0 +1,90 @@
+"""Selection without the test set: a validation demo, scored on the real arm during training.
+
+The validation demos are recorded demos that are neither trained on nor scored by the evaluation
+(``--val-demo K``; -1: the highest demo below the held-out test demo, e.g. demo 5 when demo 6 is
+held out). Each check rolls the current policy out on the MuJoCo arm from the validation demo's
+first state and from ``n_perturbed`` perturbed starts (a seed disjoint from the evaluation's) and
+scores
+
+    score = min(nse_task(nominal), cap) + miss_penalty · (fraction of these rollouts not converged)
+
+(lower is better; nse_task and "converged" as in :mod:`arm_imitation.eval.scoring`, over the demo's
+samples plus ``extra_time`` s). Training keeps the checkpoint with the lowest score and stops a round
+after ``patience`` checks without improvement (:mod:`arm_imitation.learn.rounds`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.eval.scenarios import DemoCase, ScenarioConfig, build_batch
+from arm_imitation.eval.scoring import Criteria, converged, nse, task_state
+from arm_imitation.sim.engine import EngineConfig, simulate
+
+
+def resolve_validation(val_demo: int | None, present: list[int], test: tuple[int, ...]) -> tuple[int, ...]:
+    """() when ``val_demo`` is None; -1: the highest demo below min(test) (else the highest one left);
+    else (val_demo,). ConfigError when it is held out for the test, not recorded, or leaves no training demo."""
+    if val_demo is None:
+        return ()
+    rest = [k for k in present if k not in test]
+    below = [k for k in rest if k < min(test)]
+    pick = (max(below) if below else max(rest, default=-1)) if val_demo == -1 else int(val_demo)
+    if pick in test or pick not in present:
+        raise ConfigError(
+            f"validation demo {pick} must be a recorded demo outside the held-out {list(test)}; recorded: {present}"
+        )
+    if len(rest) < 2:
+        raise ConfigError(f"holding out {list(test)} and validating on demo {pick} leaves no training demo")
+    return (pick,)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    """n_perturbed starts (m disc of the evaluation's radius), extra_time s, cap on the NSE,
+    miss_penalty per unconverged fraction, seed of the starts."""
+
+    n_perturbed: int = 4
+    extra_time: float = 1.5
+    cap: float = 10.0
+    miss_penalty: float = 1.0
+    seed: int = 15485863
+
+
+class Validator:
+    """Scores policies on the validation demos ``cases`` of one plant (see the module docstring)."""
+
+    def __init__(self, plant, cases: list[DemoCase], cfg: ValidationConfig = ValidationConfig()) -> None:
+        self.plant, self.cases, self.cfg = plant, cases, cfg
+        self.scenario = ScenarioConfig(
+            n_perturbed=cfg.n_perturbed, n_pushes=0, mismatch=(), extra_time=cfg.extra_time, seed=cfg.seed
+        )
+        self.scenarios = ("nominal", "perturbed") if cfg.n_perturbed else ("nominal",)
+        self.criteria = Criteria()
+
+    def _rollouts(self, policy, case: DemoCase) -> tuple[list[float], list[bool]]:
+        batch = build_batch(self.plant, case, self.scenarios, self.scenario, "validation")
+        res = simulate(self.plant, policy, batch, EngineConfig(threads=1, lyapunov=False))
+        goal, ref = self.plant.goal_xy, task_state(case.ee, case.ee_vel, self.plant.goal_xy)
+        nses, conv = [], []
+        for i in range(len(res.names)):
+            n, ok = int(res.fail_step[i]), not res.failed[i]
+            d, s = np.linalg.norm(res.ee[i, :n] - goal, axis=1), np.linalg.norm(res.ee_vel[i, :n], axis=1)
+            conv.append(bool(ok and converged(d, s, res.dt, self.criteria)))
+            if res.scenario[i] == "nominal":
+                val = nse(task_state(res.ee[i], res.ee_vel[i], goal), ref) if ok else np.inf
+                nses.append(val if np.isfinite(val) else np.inf)
+        return nses, conv
+
+    def score(self, policy) -> dict:
+        """{"score", "nse_task" (median nominal), "converged_frac"} of ``policy`` (a TorquePolicy with ``state``)."""
+        nses, conv = [], []
+        for case in self.cases:
+            n, c = self._rollouts(policy, case)
+            nses, conv = nses + n, conv + c
+        nse_nom, miss = float(np.median(nses)), 1.0 - float(np.mean(conv))
+        score = min(nse_nom, self.cfg.cap) + self.cfg.miss_penalty * miss
+        return {"score": score, "nse_task": nse_nom, "converged_frac": 1.0 - miss}
