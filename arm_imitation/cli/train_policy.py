@@ -18,6 +18,7 @@ from arm_imitation.cli.common import run_command
 from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
 from arm_imitation.errors import ConfigError, TrainingDivergedError
 from arm_imitation.learn.config import TrainSettings
+from arm_imitation.learn.policies import PRESETS, preset
 from arm_imitation.paths import check_path
 from arm_imitation.task.lasa import check_shape_name
 
@@ -28,6 +29,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="train-policy", description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter
     )
     p.add_argument("--config", type=Path, metavar="FILE", help=CONFIG_HELP)
+    p.add_argument(
+        "--preset",
+        choices=list(PRESETS),
+        help="start from a named method of the policy registry (its method, α and recipe options); "
+        "--config and the options given override it",
+    )
     p.add_argument(
         "--demos", type=Path, help="DIR/<Shape> with demo_*.mcap, or DIR with --shape (or demo_dir in --config)"
     )
@@ -41,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def settings_from_args(args: argparse.Namespace) -> TrainSettings:
     """TrainSettings of the defaults, the --config file and the options given, in that order."""
-    values = config_file(args)
+    values = {**(preset(args.preset) if args.preset else {}), **config_file(args)}
     if args.demos is not None:
         demos = check_path(args.demos, "--demos")
         values["demo_dir"] = str(demos / check_shape_name(args.shape) if args.shape else demos)

@@ -5,13 +5,23 @@ u_n = u / u_scale):
 
 * ``model_fields(settings) -> dict``: the fields of its model config (stored in config.json);
 * ``build(config) -> nn.Module``: a fresh model of a run config;
-* ``loss_fn(model, batch) -> () -> {term: (E,)}``: the training loss on a batch from :func:`expand`;
+* ``loss_fn(model, batch, losses=None) -> () -> {term: (E,)}``: the training loss on a padded batch
+  from :func:`expand`, or on a masked batch (``learn.batches``) with M2's step losses ``losses``;
 * ``init_from_data(model, batch)``: a data-driven start (may do nothing);
-* ``torch_policy(model, x_n (E, P, n_x)) -> u_n (E, P, m)``: the deployed torque, in torch;
+* ``policy_torque(model, x_n (E, P, n_x)) -> u_n (E, P, m)``: the deployed torque, differentiable;
+  ``torch_policy``: the same without gradients;
+* ``closed_loop(model, x0_n (B, n_x), T) -> (B, T, n_x) or None``: the model's own closed-loop
+  prediction (None where the policy has no model of its dynamics);
 * ``fast_policy(config, model) -> f``: the same torque in numpy, ``f(x_n (B, n_x)) -> (u_n, z or None)``,
   with attributes ``K`` and ``P`` (None where the policy has no lifted model).
 
-:data:`PRESETS` names the method variants the studies compare (``m2_coupling``, ``m2_linear``, ``bc``).
+:data:`PRESETS` names the method variants the studies compare and ``train-policy --preset`` offers:
+the paper's ``m2_coupling``, ``m2_linear``, ``bc``, and the closed-loop imitation recipes
+``m2_imitating`` (multi-step closed-loop loss on the label-masked episodes, cosine step size,
+validation with best-checkpoint keeping), ``bc_validated`` (BC with the same schedule and
+selection), ``m2_aggregated`` (m2_imitating plus two on-policy aggregation rounds whose
+transitions feed the identification only, and feedback-gain labels at rest) and ``bc_aggregated``
+(bc_validated plus two aggregation rounds: BC with the same on-policy data).
 This module imports nothing heavy, so listing methods costs nothing.
 """
 
@@ -25,10 +35,25 @@ import numpy as np
 from arm_imitation.errors import CheckpointError, ConfigError
 
 METHODS = ("m2", "bc")
+_VALIDATED = {"lr_schedule": "cosine", "max_iters": 600, "val_demo": -1, "val_every": 100, "val_patience": 100}
+_IMITATING = {"loss_closed_loop": "multi_step", "cl_mask": "label", **_VALIDATED}
+_ROUNDS = {"rounds": 2, "round_iters": 300, "round_lr_ratio": 0.05}
+_GAINS_AT_REST = {"c_gain": 1.0, "gain_where": "rest", "gain_samples": 256}
 PRESETS: dict[str, dict] = {
     "m2_coupling": {"method": "m2", "alpha": "coupling"},
     "m2_linear": {"method": "m2", "alpha": "linear"},
     "bc": {"method": "bc"},
+    "m2_imitating": {"method": "m2", "alpha": "coupling", **_IMITATING},
+    "bc_validated": {"method": "bc", **_VALIDATED},
+    "m2_aggregated": {
+        "method": "m2",
+        "alpha": "coupling",
+        **_IMITATING,
+        **_ROUNDS,
+        "agg_use": "ident",
+        **_GAINS_AT_REST,
+    },
+    "bc_aggregated": {"method": "bc", **_VALIDATED, **_ROUNDS},
 }
 """Study method name -> the TrainSettings fields it sets."""
 
