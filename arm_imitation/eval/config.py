@@ -48,16 +48,42 @@ class ScenarioConfig:
 
 
 @dataclass(frozen=True)
+class TubeConfig:
+    """The stated tube of the certificate's plant section (:mod:`arm_imitation.eval.plant_certificate`)."""
+
+    tube_samples: int = option(256, "states sampled in the tube around the demos")
+    tube_radius: float = option(0.02, "m, end-effector radius of the tube")
+    tube_speed: float = option(0.05, "m/s, end-effector speed bound of the tube around the demo's velocity")
+    pass_fraction: float = option(0.95, "the plant section passes when V decreases on at least this fraction")
+    tube_seed: int = option(0, "seed of the tube's samples")
+
+    def __post_init__(self) -> None:
+        if self.tube_samples < 1 or not (self.tube_radius >= 0 and self.tube_speed >= 0):
+            raise ConfigError(f"need tube_samples >= 1 and tube_radius, tube_speed >= 0, got {self}")
+        if not 0 < self.pass_fraction <= 1:
+            raise ConfigError(f"pass_fraction must be in (0, 1], got {self.pass_fraction}")
+
+
+@dataclass(frozen=True)
 class EvalConfig:
     """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs);
-    strict: a failed plant check raises :class:`~arm_imitation.errors.PlantCheckError` (needs the check)."""
+    strict: a failed plant check raises :class:`~arm_imitation.errors.PlantCheckError` (needs the check);
+    diagnostics, expert_row, plant_certificate: the evaluation-only additions (they change no score)."""
 
     scenarios: tuple[str, ...] = option(SCENARIOS, f"scenarios to run, of {list(SCENARIOS)}", cli=False)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig, metadata={"cli": False})
     criteria: Criteria = field(default_factory=Criteria, metadata={"cli": False})
+    certificate: TubeConfig = field(default_factory=TubeConfig, metadata={"cli": False})
     threads: int = option(0, "MuJoCo batch threads (0: all CPUs)")
     plant_check: bool = option(True, "linearise the real closed loop at the goal (plant ρ)")
     strict: bool = option(False, "a failed plant check is an error: exit 1, after the metrics are written")
+    diagnostics: bool = option(
+        True, "per rollout: the model's own closed-loop NSE beside the plant's (M2) and a failure class"
+    )
+    expert_row: bool = option(True, "run the recording's expert through the same scenarios (the expert row)")
+    plant_certificate: bool = option(
+        True, "M2: the certificate's plant section (V decrease over one real control period in a tube)"
+    )
 
     def __post_init__(self) -> None:
         bad = [s for s in self.scenarios if s not in SCENARIOS]

@@ -13,17 +13,16 @@ runs that would share a label are reported one by one under their unique names, 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from arm_imitation import __version__
 from arm_imitation.errors import CheckpointError, ConfigError, PlantCheckError
 from arm_imitation.eval.config import EvalConfig  # noqa: F401  (re-exported API)
 from arm_imitation.eval.plant_check import plant_check
+from arm_imitation.eval.records import rollout_records, score_rows
 from arm_imitation.eval.scenarios import DemoCase, build_batch, demo_case, describe
-from arm_imitation.eval.scoring import Criteria, ScoreInput, aggregate, score
+from arm_imitation.eval.scoring import aggregate
 from arm_imitation.sim.engine import EngineConfig, RolloutResult, simulate
 from arm_imitation.sim.plant import Plant
 
@@ -41,6 +40,8 @@ class LoadedRun:
     variant: str
     seed: int
     demo_dir: Path
+    demo_files: dict = field(default_factory=dict)
+    """held-out demo k -> (metadata, MJCF) of its file (the expert row rebuilds the expert from them)"""
 
 
 def method_tag(config: dict) -> str:
@@ -76,7 +77,7 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     folder = demo_folder(cfg, demos)
     recorded = {f["name"]: f["sha256"] for f in cfg["data"]["files"]}
     actual = {f["name"]: f["sha256"] for f in file_hashes(folder)[0]}
-    cases, plant = [], None
+    cases, plant, files = [], None, {}
     for k in cfg["data"]["holdout"]:
         name = f"demo_{k}.mcap"
         if name not in actual or recorded.get(name) != actual[name]:
@@ -91,6 +92,7 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
             raise CheckpointError(f"held-out demos of {run_dir} carry different MJCF models")
         check_record(rec, plant, str(folder / name))
         cases.append(demo_case(k, rec.q, rec.qd, plant))
+        files[k] = (rec.metadata, rec.mjcf_xml)
     if plant is None:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
     return LoadedRun(
@@ -103,76 +105,16 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         cfg["plant"]["variant"],
         int(cfg["hyper"]["seed"]),
         folder,
+        files,
     )
 
 
-def _push_skip(push, n: int) -> np.ndarray | None:
-    """(n − 1,) True for the steps k whose V change a push acts on (periods start .. start + n_steps − 1)."""
-    if push is None or n < 2:
-        return None
-    k = np.arange(n - 1)
-    return (k >= push.start_step) & (k < push.start_step + push.n_steps)
-
-
-def score_rows(res: RolloutResult, case: DemoCase, lr: LoadedRun, crit: Criteria, pushes=None) -> list[dict]:
-    """One score dict per rollout of ``res`` against ``case`` (pushes (B,) Push or None, optional)."""
-    x_ref = lr.policy.state(case.q, case.qd)
-    m2 = getattr(lr.policy, "method", "") == "m2" and res.lyapunov is not None
-    out = []
-    for i in range(len(res.names)):
-        n = int(res.fail_step[i])
-        skip = _push_skip(pushes[i] if pushes is not None else None, n)
-        s = ScoreInput(
-            x=lr.policy.state(res.q[i, :n], res.qd[i, :n]) if n else np.zeros((0, 4)),
-            x_ref=x_ref,
-            ee=res.ee[i, :n],
-            ee_vel=res.ee_vel[i, :n],
-            ee_ref=case.ee,
-            ee_vel_ref=case.ee_vel,
-            goal_xy=lr.plant.goal_xy,
-            tau_cmd=res.tau_cmd[i, :n],
-            torque_limits=lr.plant.torque_limits,
-            dt=res.dt,
-            sim_failed=bool(res.failed[i]),
-            lyapunov=res.lyapunov[i, :n] if m2 else None,
-            lyapunov_skip=skip,
-        )
-        out.append(score(s, crit))
-    return out
-
-
-def _records(res: RolloutResult, scores: list[dict], batch, lr: LoadedRun, label: str, case: DemoCase) -> list[dict]:
-    rows = []
-    for i, sc in enumerate(scores):
-        meta = batch.meta[i] if batch.meta is not None else {}
-        rows.append(
-            {
-                "name": res.names[i],
-                "scenario": res.scenario[i],
-                "label": label,
-                "run": str(lr.run_dir),
-                "shape": lr.shape,
-                "variant": lr.variant,
-                "seed": lr.seed,
-                "demo": case.index,
-                **sc,
-                "fail_reason": res.fail_reason[i] or None,
-                "n_samples": int(res.fail_step[i]),
-                "start_q": batch.q0[i].tolist(),
-                "push": meta.get("push"),
-                "mismatch": meta.get("mismatch"),
-                "wall_time_s": res.wall_time_s / len(scores),
-                "batch_wall_time_s": res.wall_time_s,
-            }
-        )
-    return rows
-
-
 def evaluate_run(
-    lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observers=(), results: list | None = None
+    lr: LoadedRun, label: str, name: str, cfg: EvalConfig, observers=(), results: list | None = None, expert=None
 ) -> tuple[list[dict], dict]:
-    """All scenario rollouts of one run (one lock-step batch per held-out demo) and its plant check;
-    ``results`` (optional) receives (label, demo case, RolloutResult, goal (2,) m) per batch (for figures)."""
+    """All scenario rollouts of one run (one lock-step batch per held-out demo), its plant check and
+    (M2) the certificate's plant section; ``results`` (optional) receives (label, demo case,
+    RolloutResult, goal (2,) m) per batch (for figures); ``expert``: the evaluation's ExpertRow (or None)."""
     records, stats = [], {"physics_steps": 0, "sim_wall_s": 0.0}
     engine = EngineConfig(threads=cfg.threads)
     for case in lr.cases:
@@ -185,13 +127,29 @@ def evaluate_run(
             return scores
 
         res = simulate(lr.plant, lr.policy, batch, engine, observers, scorer)
-        records += _records(res, scorer(res), batch, lr, label, case)
+        rows = rollout_records(res, scorer(res), batch, lr, label, case)
+        records += _diagnosed(rows, res, batch, case, lr, cfg, expert)
         if results is not None:
             results.append((label, case, res, lr.plant.goal_xy))
         stats["physics_steps"] += res.physics_steps
         stats["sim_wall_s"] += res.wall_time_s
     check = plant_check(lr.plant, lr.policy) if cfg.plant_check else {}
+    if cfg.plant_certificate and lr.policy.P is not None:
+        from arm_imitation.eval.plant_certificate import plant_certificate
+
+        check["plant_certificate"] = plant_certificate(lr.plant, lr.policy, lr.cases, cfg.certificate)
     return records, {**check, "label": label, "run": str(lr.run_dir), **stats}
+
+
+def _diagnosed(rows: list[dict], res, batch, case, lr: LoadedRun, cfg: EvalConfig, expert) -> list[dict]:
+    """``rows`` with the diagnostics' fields (:mod:`arm_imitation.eval.diagnostics`) when they are on."""
+    exp = expert.result(lr, case, batch) if expert is not None else None
+    if not cfg.diagnostics:
+        return rows
+    from arm_imitation.eval.diagnostics import rollout_diagnostics
+
+    diag = rollout_diagnostics(res, case, lr.policy, lr.plant, rows, cfg.criteria, exp)
+    return [{**r, **d} for r, d in zip(rows, diag)]
 
 
 def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
@@ -212,51 +170,56 @@ def _names(runs: list[LoadedRun]) -> tuple[list[str], list[str]]:
     return [n if lab in shared else lab for lab, n in zip(labels, names)], names
 
 
+def _aggregates(scenarios: dict, policies: list[str], cfg: EvalConfig) -> dict:
+    """Per scenario and label: the scores' aggregate, plus the diagnostics' when they are on."""
+    from arm_imitation.eval.diagnostics import aggregate_diagnostics
+
+    def one(group: list[dict]) -> dict:
+        out = aggregate(group, seed=cfg.scenario.seed)
+        return {**out, **aggregate_diagnostics(group, cfg.criteria.tol_mm)} if cfg.diagnostics else out
+
+    return {s: {p: one([r for r in recs if r["label"] == p]) for p in policies} for s, recs in scenarios.items()}
+
+
+def _run_rows(runs: list[LoadedRun], labels: list[str], names: list[str]) -> list[dict]:
+    keys = ("run", "label", "name", "shape", "variant", "seed", "holdout", "demo_dir")
+    return [
+        dict(
+            zip(keys, (str(r.run_dir), lab, n, r.shape, r.variant, r.seed, [c.index for c in r.cases], str(r.demo_dir)))
+        )
+        for r, lab, n in zip(runs, labels, names)
+    ]
+
+
 def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), results: list | None = None) -> dict:
     """The metrics.json dict for ``run_dirs`` (see rollout_cli's docstring for the layout); ``results``
     as in :func:`evaluate_run`."""
+    from arm_imitation.eval.expert_row import ExpertRow
+
     t0 = time.perf_counter()
     runs = [load_run(Path(r), demos) for r in run_dirs]
     labels, names = _names(runs)
+    expert = ExpertRow(cfg, len({(r.shape, r.variant) for r in runs}) > 1) if cfg.expert_row else None
     scenarios = {s: [] for s in cfg.scenarios}
     checks, physics, sim_wall = {}, 0, 0.0
     for lr, label, name in zip(runs, labels, names):
-        records, check = evaluate_run(lr, label, name, cfg, observers, results)
+        records, check = evaluate_run(lr, label, name, cfg, observers, results, expert)
         for rec in records:
             scenarios[rec["scenario"]].append(rec)
         checks[name] = check
         physics, sim_wall = physics + check["physics_steps"], sim_wall + check["sim_wall_s"]
     policies = list(dict.fromkeys(labels))
-    agg = {
-        s: {p: aggregate([r for r in recs if r["label"] == p], seed=cfg.scenario.seed) for p in policies}
-        for s, recs in scenarios.items()
-    }
-    dt = runs[0].plant.control_period
+    config = {"scenarios": list(cfg.scenarios), "scenario": describe(cfg.scenario, runs[0].plant.control_period)}
+    config.update(criteria=asdict(cfg.criteria), threads=cfg.threads, certificate=asdict(cfg.certificate))
+    config.update({k: getattr(cfg, k) for k in ("diagnostics", "expert_row", "plant_certificate")})
     metrics = {
         "version": __version__,
         "policies": policies,
         "scenarios": scenarios,
-        "aggregate": agg,
+        "aggregate": _aggregates(scenarios, policies, cfg),
         "plant_check": checks,
-        "runs": [
-            {
-                "run": str(r.run_dir),
-                "label": lab,
-                "name": n,
-                "shape": r.shape,
-                "variant": r.variant,
-                "seed": r.seed,
-                "holdout": [c.index for c in r.cases],
-                "demo_dir": str(r.demo_dir),
-            }
-            for r, lab, n in zip(runs, labels, names)
-        ],
-        "config": {
-            "scenarios": list(cfg.scenarios),
-            "scenario": describe(cfg.scenario, dt),
-            "criteria": asdict(cfg.criteria),
-            "threads": cfg.threads,
-        },
+        "runs": _run_rows(runs, labels, names),
+        "config": config,
         "timing": {
             "wall_time_s": time.perf_counter() - t0,
             "sim_wall_s": sim_wall,
@@ -264,11 +227,18 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), r
             "physics_steps_per_s": physics / sim_wall if sim_wall else None,
         },
     }
-    failed = {k: c.get("rho_plant") for k, c in checks.items() if not c.get("passed")}
+    if expert is not None:
+        metrics["expert"] = expert.metrics()
+    _strict(metrics, cfg)
+    return metrics
+
+
+def _strict(metrics: dict, cfg: EvalConfig) -> None:
+    """PlantCheckError carrying ``metrics`` when strict and a plant check failed."""
+    failed = {k: c.get("rho_plant") for k, c in metrics["plant_check"].items() if not c.get("passed")}
     if cfg.strict and failed:
         raise PlantCheckError(
             f"plant check FAILED (the real closed loop is not stable at the goal, ρ_plant >= 1 or not "
             f"computable): {failed}",
             metrics,
         )
-    return metrics

@@ -23,11 +23,13 @@ class Policy:
 
     Attributes: config (dict, the checkpoint's config.json), certificate (dict or None; M2 only),
     method ("m2" | "bc"), state_space ("joint" | "task"), x_scale (4,), u_scale (2,), u_eq (2,) N·m,
-    K (2, N) and P (N, N) for M2 (normalised lifted coordinates; None for BC).
+    K (2, N) and P (N, N) for M2 (normalised lifted coordinates; None for BC); model: the torch model
+    the numpy path was exported from (None when not given), for :meth:`predict`.
     """
 
-    def __init__(self, config: dict, fast, certificate: dict | None = None):
+    def __init__(self, config: dict, fast, certificate: dict | None = None, model=None):
         self.config = config
+        self.model = model
         self.certificate = certificate
         self.method = config["method"]
         self.state_space = config["state_space"]
@@ -72,6 +74,17 @@ class Policy:
         if self.method != "m2":
             return None
         return self._fast.encode(self.state(q, qd) / self.x_scale)
+
+    def predict(self, x0, T: int) -> np.ndarray | None:
+        """The model's own closed-loop prediction x̂_t = φ_L(A_CLᵗ φ(x̂_0)), t = 0..T−1, (B, T, 4) in
+        physical training-state units, from x0 (B, 4); None for BC or without the torch model."""
+        if self.model is None:
+            return None
+        from arm_imitation.learn import policies
+
+        x0 = np.atleast_2d(np.asarray(x0, dtype=np.float64))
+        pred = policies.kind(self.method).closed_loop(self.model, x0 / self.x_scale, int(T))
+        return None if pred is None else pred * self.x_scale
 
     def lyapunov(self, q, qd) -> np.ndarray:
         """zᵀ P z (B,) for M2 (P from the certificate, P − A_CLᵀ P A_CL ≻ 0); NaN for BC."""
@@ -130,4 +143,4 @@ def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool 
                 f"{path} does not belong to this checkpoint or was edited (recomputed from the weights): "
                 + "; ".join(bad)
             )
-    return Policy(config, fast, cert)
+    return Policy(config, fast, cert, model)
