@@ -29,7 +29,7 @@ import numpy as np
 from arm_imitation.cli.common import run_command
 from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, config_file, merged_settings
 from arm_imitation.errors import CheckpointError, ConfigError, OutputError, PlantCheckError
-from arm_imitation.eval.config import SCENARIOS, EvalConfig, ScenarioConfig
+from arm_imitation.eval.config import SCENARIOS, EvalConfig, ScenarioConfig, TubeConfig
 from arm_imitation.eval.scoring import Criteria
 
 
@@ -57,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_settings(p.add_argument_group("scenarios"), ScenarioConfig)
     add_settings(p.add_argument_group("scores"), Criteria)
+    add_settings(p.add_argument_group("plant section of the certificate"), TubeConfig)
     add_settings(p, EvalConfig)
     rrd = p.add_mutually_exclusive_group()
     rrd.add_argument("--rrd", type=Path, metavar="PATH", help="Rerun recording (default: OUT/rollouts.rrd)")
@@ -88,7 +89,7 @@ def scenario_list(chosen: list[str] | None) -> tuple[str, ...] | None:
 def eval_config(args: argparse.Namespace) -> EvalConfig:
     """EvalConfig of the defaults, the --config file and the options given, in that order."""
     file = config_file(args)
-    top = {k: v for k, v in file.items() if k not in ("scenario", "criteria")}
+    top = {k: v for k, v in file.items() if k not in ("scenario", "criteria", "certificate")}
     scenarios = scenario_list(args.scenario)
     if scenarios is not None:
         top["scenarios"] = scenarios
@@ -98,6 +99,7 @@ def eval_config(args: argparse.Namespace) -> EvalConfig:
         top,
         scenario=merged_settings(ScenarioConfig, args, file.get("scenario")),
         criteria=merged_settings(Criteria, args, file.get("criteria")),
+        certificate=merged_settings(TubeConfig, args, file.get("certificate")),
     )
 
 
@@ -149,27 +151,59 @@ def _check_out(args: argparse.Namespace) -> None:
         )
 
 
-def _print_table(comparison: dict, plant_checks: dict, labels: list[str]) -> None:
+def _cell(st: dict | None) -> str:
+    if st is None:
+        return f" | {'-':>28s}"
+    med = st["nse_task_median"]
+    med = "inf" if med is None else f"{med:.3g}"
+    return f" | {st['converged']:3d}/{st['n']:<3d} conv {st['diverged']:3d} div {med:>7s}"
+
+
+def _num(x, fmt: str = "{:.3g}") -> str:
+    return "-" if x is None else fmt.format(x)
+
+
+def _extra_cells(comparison: dict, plant_checks: dict, label: str) -> str:
+    """model nse (vs plant), mismatch vs expert, plant ρ (pass) and plant certificate of one label."""
+    nom, mis = comparison.get("nominal", {}).get(label, {}), comparison.get("mismatch", {}).get(label, {})
+    model = f"{_num(nom.get('model_nse_task_median'))} ({_num(nom.get('model_vs_plant_nse_state_median'))})"
+    within, settles = mis.get("within_tol_of_expert"), mis.get("final_dist_mm_median")
+    vs_expert = (
+        f"{within}/{mis['n']} ({_num(mis.get('end_vs_expert_mm_median'), '{:.1f}')})" if within is not None else "-"
+    )
+    if within is None and label.startswith("expert") and settles is not None:
+        vs_expert = f"settles {settles:.1f} mm"
+    checks = [c for c in plant_checks.values() if c.get("label") == label]
+    rhos = [c.get("rho_plant") for c in checks]
+    ok = sum(bool(c.get("passed")) for c in checks)
+    rho = "-" if not checks else "n/a" if None in rhos else f"{np.median(rhos):.4f} ({ok}/{len(rhos)})"
+    certs = [c["plant_certificate"] for c in checks if c.get("plant_certificate", {}).get("passed") is not None]
+    cert = "-" if not certs else f"{np.median([c['decrease_fraction'] for c in certs]):.2f} "
+    cert += f"({sum(c['passed'] for c in certs)}/{len(certs)})" if certs else ""
+    return f" | {model:>15s} | {vs_expert:>14s} | {rho:>15s} | {cert}"
+
+
+def _print_table(metrics: dict) -> None:
+    """One row per policy label and per expert row: the scenarios' cells and the diagnostics."""
+    comparison, plant_checks = metrics["aggregate"], metrics["plant_check"]
+    expert = metrics.get("expert") or {"policies": [], "aggregate": {}}
     scen = [s for s in SCENARIOS if s in comparison]
-    head = f"{'policy':24s}" + "".join(f" | {s:>28s}" for s in scen) + " | plant ρ (pass)"
+    head = f"{'policy':24s}" + "".join(f" | {s:>28s}" for s in scen)
+    head += f" | {'model nse (plant)':>15s} | {'mismatch~expert':>14s} | {'plant ρ (pass)':>15s} | plant cert (pass)"
     print(head + "\n" + "-" * len(head))
-    for label in labels:
-        cells = []
-        for s in scen:
-            st = comparison[s].get(label)
-            if st is None:
-                cells.append(f" | {'-':>28s}")
-                continue
-            med = st["nse_task_median"]
-            cells.append(
-                f" | {st['converged']:3d}/{st['n']:<3d} conv {st['diverged']:3d} div "
-                f"{'inf' if med is None else f'{med:.3g}':>7s}"
-            )
-        rhos = [c["rho_plant"] for c in plant_checks.values() if c.get("label") == label]
-        ok = sum(bool(c["passed"]) for c in plant_checks.values() if c.get("label") == label)
-        rho = "n/a" if not rhos or None in rhos else f"{np.median(rhos):.4f} ({ok}/{len(rhos)})"
-        print(f"{label:24s}" + "".join(cells) + f" | {rho}")
-    print("cells: converged/n, diverged, median nse_task (failures count as inf)")
+    for label in metrics["policies"]:
+        cells = "".join(_cell(comparison[s].get(label)) for s in scen)
+        print(f"{label:24s}{cells}{_extra_cells(comparison, plant_checks, label)}")
+    for label in expert["policies"]:
+        cells = "".join(_cell(expert["aggregate"].get(s, {}).get(label)) for s in scen)
+        print(f"{label:24s}{cells}{_extra_cells(expert['aggregate'], {}, label)}")
+    print(
+        "cells: converged/n, diverged, median nse_task (failures count as inf); model nse: the model's own "
+        "closed loop vs the demo (nse_task), in brackets the plant vs the model (nse_state); mismatch~expert: "
+        "mismatch rollouts ending within the tolerance of where the expert settles (median mm; for the expert: "
+        "its median distance from the goal); plant cert: "
+        "fraction of tube states where V decreases over one real period (passed runs)"
+    )
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -207,7 +241,7 @@ def run(args: argparse.Namespace) -> dict:
     if not args.no_figures:
         _write_figures(args.out, metrics, results)
     if failure is not None:
-        _print_table(metrics["aggregate"], metrics["plant_check"], metrics["policies"])
+        _print_table(metrics)
         raise failure
     return metrics
 
@@ -220,18 +254,30 @@ def _write_figures(out: Path, metrics: dict, results: list) -> None:
         atomic_write_bytes(out / name, png)
 
 
+def _failed_certificates(metrics: dict) -> dict[str, str]:
+    """Run name -> "decrease fraction < pass fraction" for each failed plant section of the certificate."""
+    out = {}
+    for name, check in metrics["plant_check"].items():
+        cert = check.get("plant_certificate") or {}
+        if cert.get("passed") is False:
+            out[name] = f"{cert['decrease_fraction']:.0%} < {cert['tube']['pass_fraction']:.0%}"
+    return out
+
+
 def _rollout(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     metrics = run(args)
-    _print_table(metrics["aggregate"], metrics["plant_check"], metrics["policies"])
+    _print_table(metrics)
     failed = [k for k, c in metrics["plant_check"].items() if not c["passed"]]
     if failed:
         print(f"plant check FAILED (real closed loop not stable at the goal, ρ >= 1): {failed}")
+    weak = _failed_certificates(metrics)
+    if weak:
+        print(f"plant section of the certificate FAILED (tube states where V decreases over one period): {weak}")
     where = f"; recording {metrics['rrd']} (open with `rerun {metrics['rrd']}`)" if metrics["rrd"] else ""
-    print(
-        f"\n{sum(len(v) for v in metrics['scenarios'].values())} rollouts in {time.perf_counter() - t0:.1f} s; "
-        f"metrics {args.out / 'metrics.json'}{where}"
-    )
+    verdict = f"; plant certificate FAILED for {sorted(weak)}" if weak else ""
+    n = sum(len(v) for v in metrics["scenarios"].values())
+    print(f"\n{n} rollouts in {time.perf_counter() - t0:.1f} s{verdict}; metrics {args.out / 'metrics.json'}{where}")
     return 0
 
 
