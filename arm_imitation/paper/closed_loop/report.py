@@ -1,7 +1,10 @@
 """The closed-loop study's report: per-job table, overall medians with CIs, paired comparison against BC.
 
 Writes OUT/results.json (one record per job, the overall block and the paired comparison) and
-OUT/table.md. Failures count as NSE = inf.
+OUT/table.md. Failures count as NSE = inf. Besides the scores, the tables carry the evaluation's
+diagnostics: the model's own closed-loop NSE (M2) and the plant's NSE against the model, the
+mismatch rollouts that end within the tolerance of where the expert settles, the failure classes
+of the rollouts that did not converge, the certificate's plant section, and the expert row.
 """
 
 from __future__ import annotations
@@ -25,12 +28,62 @@ def _fmt(x: float) -> str:
     return "inf" if not np.isfinite(x) else f"{x:.3g}"
 
 
+def _median_of(rs: list[dict], key: str, scenario: str = "nominal") -> str:
+    vals = [r["scenarios"].get(scenario, {}).get(key) for r in rs]
+    if all(v is None for v in vals):
+        return "-"
+    return _fmt(float(np.median([np.inf if v is None else v for v in vals])))
+
+
+def _failures(rs: list[dict]) -> str:
+    """Failure classes of the rollouts that did not converge, summed over jobs and scenarios."""
+    total: dict[str, int] = {}
+    for r in rs:
+        for per in r["scenarios"].values():
+            for k, v in (per.get("failure_classes") or {}).items():
+                if k != "converged" and v:
+                    total[k] = total.get(k, 0) + v
+    return ", ".join(f"{k} {v}" for k, v in sorted(total.items())) or "-"
+
+
+def _vs_expert(rs: list[dict]) -> str:
+    mis = [r["scenarios"].get("mismatch", {}) for r in rs]
+    if not any("within_tol_of_expert" in m for m in mis):
+        return "-"
+    return f"{sum(m.get('within_tol_of_expert', 0) for m in mis)}/{sum(m.get('n', 0) for m in mis)}"
+
+
+def _plant_cert(rs: list[dict]) -> str:
+    certs = [r.get("plant_certificate") for r in rs if (r.get("plant_certificate") or {}).get("passed") is not None]
+    if not certs:
+        return "-"
+    frac = np.median([c["decrease_fraction"] for c in certs])
+    return f"{frac:.2f} ({sum(bool(c['passed']) for c in certs)}/{len(certs)})"
+
+
+def diagnostic_cells(rs: list[dict]) -> list[str]:
+    """model CL nse, plant vs model nse, mismatch within tol of the expert, failure classes, plant cert."""
+    return [
+        _median_of(rs, "model_nse_state_median"),
+        _median_of(rs, "model_vs_plant_nse_state_median"),
+        _vs_expert(rs),
+        _failures(rs),
+        _plant_cert(rs),
+    ]
+
+
+DIAGNOSTIC_HEAD = ["model CL nse", "plant vs model nse", "mismatch ≈ expert", "failure classes", "plant cert (pass)"]
+
+
 def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
-    """Per shape × variant × method row: nominal median nse_task, converged k/n per scenario, plant ρ."""
+    """Per shape × variant × method row: nominal median nse_task, converged k/n per scenario, plant ρ,
+    the diagnostics (:func:`diagnostic_cells`) and the training cost."""
     head = (
         ["shape", "variant", "method", "nominal nse_task"]
         + [f"{s} conv" for s in scenarios]
-        + ["V monotone", "plant ρ (pass)", "ρ(A_CL)", "train s"]
+        + ["V monotone", "plant ρ (pass)", "ρ(A_CL)"]
+        + DIAGNOSTIC_HEAD
+        + ["train s", "ms/it (whole fit)"]
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     groups: dict[tuple, list[dict]] = {}
@@ -54,7 +107,10 @@ def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
         )
         rm = [r["plant_check"]["rho_model"] for r in rs]
         cells.append("-" if None in rm else f"{np.median(rm):.4f}")
+        cells += diagnostic_cells(rs)
         cells.append(f"{sum(r['train_s'] for r in rs):.0f}")
+        its = [1e3 * r["train_s"] / r["iterations"] for r in rs if r.get("iterations")]
+        cells.append(f"{np.median(its):.1f}" if its else "-")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -76,6 +132,8 @@ def overall(records: list[dict], scenarios: tuple[str, ...]) -> dict:
             "ci95": [lo, hi],
             "converged": conv,
             "plant_passed": [sum(r["plant_check"]["passed"] for r in rs), len(rs)],
+            "diagnostics": dict(zip(DIAGNOSTIC_HEAD, diagnostic_cells(rs))),
+            "train_s_median": float(np.median([r["train_s"] for r in rs])),
         }
     return out
 
@@ -108,11 +166,31 @@ def paired_md(block: dict, reference: str = "bc") -> str:
     return "\n".join(lines)
 
 
+def expert_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
+    """The expert row per shape × variant: nominal nse_task, converged k/n per scenario, and where it
+    ends under mismatch (median distance from the goal, mm)."""
+    head = ["shape", "variant", "nominal nse_task"] + [f"{s} conv" for s in scenarios] + ["mismatch final mm"]
+    lines, seen = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)], set()
+    for r in records:
+        e, key = r.get("expert"), (r["shape"], r["variant"])
+        if not e or key in seen:
+            continue
+        seen.add(key)
+        cells = [*key, _fmt(np.inf if e["nominal"]["nse_task_median"] is None else e["nominal"]["nse_task_median"])]
+        cells += [f"{e[s]['converged']}/{e[s]['n']}" if s in e else "-" for s in scenarios]
+        final = e.get("mismatch", {}).get("final_dist_mm_median")
+        cells.append("-" if final is None else f"{final:.1f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) if seen else "No expert row in these records."
+
+
 def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
     head = (
         ["variant/method", "jobs", "median nominal nse_task [95% CI]"]
         + [f"{s} conv" for s in scenarios]
         + ["plant pass"]
+        + DIAGNOSTIC_HEAD
+        + ["median train s"]
     )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for k, b in block.items():
@@ -120,6 +198,7 @@ def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
         cells = [k, str(b["n_jobs"]), f"{_fmt(b['nse_task_nominal_median'])} [{_fmt(lo)}, {_fmt(hi)}]"]
         cells += [f"{c}/{n}" for c, n in (b["converged"][s] for s in scenarios)]
         cells.append("{}/{}".format(*b["plant_passed"]))
+        cells += [b["diagnostics"][h] for h in DIAGNOSTIC_HEAD] + [f"{b['train_s_median']:.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -135,6 +214,8 @@ def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -
         f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
         f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
         f" seed, fold; nominal nse_task)\n\n{paired_md(paired) if paired else 'BC not in this run.'}\n"
+        f"\n## The expert row (the recording's expert through the same scenarios)\n\n"
+        f"{expert_md(records, cfg.scenarios)}\n"
     )
     atomic_write_bytes(out / "table.md", text.encode())
     return block

@@ -23,6 +23,7 @@ from arm_imitation.atomic import atomic_write_json
 from arm_imitation.errors import ConfigError, PlantCheckError
 from arm_imitation.eval.scenarios import SCENARIOS, ScenarioConfig
 from arm_imitation.learn.policies import PRESETS, preset
+from arm_imitation.paper.closed_loop.summary import summarize_metrics
 from arm_imitation.settings import parse_value, settings_to_dict
 
 RESERVED = ("demo_dir", "method", "alpha", "holdout", "seed", "out", "threads", "progress", "stop_after")
@@ -169,7 +170,10 @@ def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
         "status": m["status"],
         "iterations": m["iterations"],
         "train_s": m["wall_time_s"],
+        "cpu_time_s": m.get("cpu_total_s", m["cpu_time_s"]),
         "heldout_torque_rmse_nm": m["imitation"]["heldout"]["all"]["rmse_nm"],
+        "selected": m.get("selected"),
+        "rounds": m.get("rounds"),
     }
 
 
@@ -186,34 +190,6 @@ def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
         metrics = dict(exc.metrics, strict_failure=str(exc))
     atomic_write_json(run / "eval" / "metrics.json", metrics)
     return metrics
-
-
-def summarize_metrics(metrics: dict) -> dict:
-    """Per-scenario medians/counts and the plant check of a single-run metrics.json dict."""
-    label = metrics["policies"][0]
-    out = {}
-    for scen, per in metrics["aggregate"].items():
-        a = per[label]
-        out[scen] = {
-            "n": a["n"],
-            "converged": a["converged"],
-            "diverged": a["diverged"],
-            "nse_task_median": a["nse_task_median"],
-            "nse_state_median": a["nse_state_median"],
-            "lyapunov_monotone": a.get("lyapunov_monotone"),
-            "lyapunov_checked": a.get("lyapunov_checked"),
-        }
-    check = next(iter(metrics["plant_check"].values()))
-    return {
-        "scenarios": out,
-        "plant_check": {
-            "rho_plant": check.get("rho_plant"),
-            "rho_model": check.get("rho_model"),
-            "passed": bool(check.get("passed")),
-        },
-        "rollout_s": metrics["timing"]["wall_time_s"],
-        "strict_failure": metrics.get("strict_failure"),
-    }
 
 
 def job_config(job: Job, cfg: StudyConfig) -> dict:

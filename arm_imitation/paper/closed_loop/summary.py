@@ -1,0 +1,58 @@
+"""A closed-loop study job's record from its evaluation's metrics.json: per-scenario counts and
+medians with the evaluation's diagnostics, the plant check, the certificate's plant section and the
+expert row."""
+
+from __future__ import annotations
+
+DIAGNOSTIC_KEYS = (
+    "failure_classes",
+    "model_nse_state_median",
+    "model_nse_task_median",
+    "model_vs_plant_nse_state_median",
+    "end_vs_expert_mm_median",
+    "within_tol_of_expert",
+    "final_dist_mm_median",
+)
+"""Aggregate fields of the evaluation's diagnostics carried into a job's record (where present)."""
+CERTIFICATE_KEYS = ("decrease_fraction", "worst_ratio", "median_ratio", "model_median_ratio", "by_radius", "roa")
+
+
+def _scenario_summary(a: dict) -> dict:
+    keys = ("n", "converged", "diverged", "nse_task_median", "nse_state_median")
+    out = {k: a[k] for k in keys}
+    out.update(lyapunov_monotone=a.get("lyapunov_monotone"), lyapunov_checked=a.get("lyapunov_checked"))
+    out.update({k: a[k] for k in DIAGNOSTIC_KEYS if k in a})
+    return out
+
+
+def _expert_summary(metrics: dict) -> dict | None:
+    expert = metrics.get("expert")
+    if not expert or not expert["policies"]:
+        return None
+    label = expert["policies"][0]
+    keys = ("n", "converged", "nse_task_median", "final_dist_mm_median")
+    return {s: {k: per[label].get(k) for k in keys} for s, per in expert["aggregate"].items() if label in per}
+
+
+def summarize_metrics(metrics: dict) -> dict:
+    """Per-scenario medians/counts (with the diagnostics), the plant check, the certificate's plant
+    section and the expert row of a single-run metrics.json dict."""
+    label = metrics["policies"][0]
+    out = {scen: _scenario_summary(per[label]) for scen, per in metrics["aggregate"].items()}
+    check = next(iter(metrics["plant_check"].values()))
+    cert = check.get("plant_certificate")
+    return {
+        "scenarios": out,
+        "plant_check": {
+            "rho_plant": check.get("rho_plant"),
+            "rho_model": check.get("rho_model"),
+            "passed": bool(check.get("passed")),
+            "equilibrium_offset_mm": check.get("equilibrium_offset_mm"),
+        },
+        "plant_certificate": None
+        if cert is None
+        else {"passed": cert.get("passed"), **{k: cert.get(k) for k in CERTIFICATE_KEYS}},
+        "expert": _expert_summary(metrics),
+        "rollout_s": metrics["timing"]["wall_time_s"],
+        "strict_failure": metrics.get("strict_failure"),
+    }
