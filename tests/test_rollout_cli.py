@@ -57,6 +57,9 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "m2-coupling" in proc.stdout and "bc" in proc.stdout and "rerun " in proc.stdout
+    rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.startswith(("m2-", "bc ", "expert "))}
+    assert {"m2-coupling", "bc", "expert"} <= set(rows) and "model nse (plant)" in proc.stdout  # expert row, model NSE
+    assert "plant cert" in proc.stdout and rows["m2-coupling"].split("|")[-1].strip() != "-"
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
     counts = {"nominal": 1, "perturbed": 2, "pushes": 2, "mismatch": 4}
@@ -71,6 +74,10 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     assert all("lyapunov_monotone" in r for r in metrics["scenarios"]["nominal"] if r["label"] == "m2-coupling")
     checks = metrics["plant_check"]
     assert set(checks) == {"m2-coupling_s0", "bc_s0"}
+    assert isinstance(checks["m2-coupling_s0"]["plant_certificate"]["passed"], bool)
+    if not checks["m2-coupling_s0"]["plant_certificate"]["passed"]:  # a failing plant section is in the summary
+        assert "plant certificate FAILED for ['m2-coupling_s0']" in proc.stdout
+    assert metrics["expert"]["policies"] == ["expert"] and metrics["expert"]["aggregate"]["nominal"]["expert"]["n"] == 1
     assert checks["m2-coupling_s0"]["rho_model"] is not None and checks["bc_s0"]["rho_model"] is None
     comparison = json.loads((out / "comparison.json").read_text())
     assert comparison["policies"] == ["m2-coupling", "bc"]
