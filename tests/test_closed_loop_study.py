@@ -28,6 +28,8 @@ def test_parse_method_specs_map_to_train_settings():
     spec = parse_method("m2_linear:c1=10,n-z=12,s-max=none")
     assert spec.name == "m2_linear" and spec.options == (("c1", 10.0), ("n_z", 12), ("s_max", None))
     assert spec.slug == "m2_linear-c1=10-n-z=12-s-max=none"
+    long = parse_method("m2_imitating:" + ",".join(f"c{i}=1" for i in (1, 2, 3, 4)) + ",val_every=7" * 12)
+    assert len(long.slug) == 128 and long.slug.startswith("m2_imitating-c1=1-c2=1")  # a hash ends the folder name
     job = Job("Angle", "vertical", spec, 3, 5)
     s = train_settings(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
     assert (s.method, s.alpha, s.c1, s.n_z, s.s_max, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, None, (5,), 3)

@@ -46,8 +46,16 @@ class MethodSpec:
 
     @property
     def slug(self) -> str:
-        """File-system-safe form of the label, e.g. 'm2_linear-c1=10' (checked when the spec is made)."""
-        return self.label.replace(":", "-").replace(",", "-")
+        """File-system-safe form of the label, e.g. 'm2_linear-c1=10' (checked when the spec is made); a
+        longer one than a folder name may be keeps its start and ends in a hash of the whole label."""
+        import hashlib
+
+        from arm_imitation.paths import MAX_SLUG
+
+        slug = self.label.replace(":", "-").replace(",", "-")
+        if len(slug) <= MAX_SLUG:
+            return slug
+        return f"{slug[: MAX_SLUG - 13]}-{hashlib.sha256(self.label.encode()).hexdigest()[:12]}"
 
 
 def parse_method(spec: str) -> MethodSpec:
