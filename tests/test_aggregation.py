@@ -144,7 +144,7 @@ def test_rounds_with_validation_and_the_evaluation_diagnostics(tmp_path, method)
     s = tiny_settings(out, method=method, max_iters=10, rounds=1, round_iters=5, val_demo=-1, val_every=5,
                       loss_closed_loop="both", loss_identification="both", id_horizon=3, cl_mask="label",
                       alpha_bound=True, rest_per_demo=1, agg_perturbed=1, agg_pushes=0, lr_schedule="cosine",
-                      c_gain=0.1, gain_samples=16)  # fmt: skip
+                      c_gain=0.1, gain_samples=16, agg_use="ident" if method == "m2" else "both")  # fmt: skip
     code, m = train(s)
     assert code == 0 and len(m["rounds"]) == 2 and m["rounds"][0]["collected_episodes"] == 2
     cfg = json.loads((out / "config.json").read_text())
@@ -183,6 +183,18 @@ def test_the_evaluation_additions_change_no_score():
             assert agg == {k: full["aggregate"][s][label][k] for k in agg}
 
 
+def test_paper_presets_select_the_one_loop_and_bc_skips_rounds_that_feed_nothing():
+    from arm_imitation.learn.config import TrainSettings
+    from arm_imitation.learn.policies import PRESETS
+
+    default = TrainSettings(demo_dir="d")
+    assert default.extended() and default.aggregation_rounds() == 2
+    assert TrainSettings(demo_dir="d", method="bc").aggregation_rounds() == 0  # agg_use ident: no BC data
+    for name in ("m2_paper", "m2_linear_paper", "bc_paper"):
+        paper = TrainSettings(demo_dir="d", **PRESETS[name])
+        assert not paper.extended() and paper.max_iters == 1500 and paper.aggregation_rounds() == 0
+
+
 def test_cli_preset_sets_the_recipe_options_and_resume_is_refused(tmp_path, capsys):
     import os
     import subprocess
@@ -193,16 +205,18 @@ def test_cli_preset_sets_the_recipe_options_and_resume_is_refused(tmp_path, caps
     from arm_imitation.learn.policies import PRESETS
 
     repo, out = Path(__file__).resolve().parents[1], tmp_path / "preset"
-    argv = ["--demos", str(demo_dir()), "--preset", "m2_imitating", "--max-iters", "6", "--val-every", "3"]
-    argv += ["--n-z", "6", "--no-progress", "--no-plots", "--out", str(out)]
+    argv = ["--demos", str(demo_dir()), "--preset", "bc_aggregated", "--max-iters", "6", "--val-every", "3"]
+    argv += ["--round-iters", "2", "--no-progress", "--no-plots", "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(repo), MUJOCO_GL="egl")
     cmd = [sys.executable, "-m", "arm_imitation.cli.train_policy", *argv]
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=repo, timeout=120)
     assert res.returncode == 0, res.stderr
     settings = json.loads((out / "settings.json").read_text())
-    recipe = {k: v for k, v in PRESETS["m2_imitating"].items() if k not in ("max_iters", "val_every")}
-    assert {k: settings[k] for k in recipe} == recipe and settings["max_iters"] == 6  # the option beat the preset
+    assert {k: settings[k] for k in PRESETS["bc_aggregated"]} == PRESETS["bc_aggregated"]
+    assert settings["max_iters"] == 6 and settings["round_iters"] == 2  # the options beat the preset
     cfg = json.loads((out / "config.json").read_text())
-    assert cfg["training"]["loss_closed_loop"] == "multi_step" and cfg["data"]["validation"] == [1]
+    assert cfg["training"]["agg_use"] == "both" and cfg["data"]["validation"] == [1]
+    rounds = json.loads((out / "metrics.json").read_text())["rounds"]
+    assert [r["round"] for r in rounds] == [0, 1, 2] and rounds[-1]["end_step"] == 10  # BC ran its two rounds
     assert main([*argv, "--resume"]) == 2
     assert "--resume is not supported" in capsys.readouterr().err

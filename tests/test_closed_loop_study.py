@@ -12,7 +12,15 @@ import pytest
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.paper.closed_loop.report import paired_vs
-from arm_imitation.paper.closed_loop.study import Job, MethodSpec, StudyConfig, jobs, parse_method, train_settings
+from arm_imitation.paper.closed_loop.study import (
+    Job,
+    MethodSpec,
+    StudyConfig,
+    jobs,
+    parse_method,
+    train_settings,
+    untimed,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,8 +36,8 @@ def test_parse_method_specs_map_to_train_settings():
     spec = parse_method("m2_linear:c1=10,n-z=12,s-max=none")
     assert spec.name == "m2_linear" and spec.options == (("c1", 10.0), ("n_z", 12), ("s_max", None))
     assert spec.slug == "m2_linear-c1=10-n-z=12-s-max=none"
-    long = parse_method("m2_imitating:" + ",".join(f"c{i}=1" for i in (1, 2, 3, 4)) + ",val_every=7" * 12)
-    assert len(long.slug) == 128 and long.slug.startswith("m2_imitating-c1=1-c2=1")  # a hash ends the folder name
+    long = parse_method("m2_paper:" + ",".join(f"c{i}=1" for i in (1, 2, 3, 4)) + ",val_every=7" * 12)
+    assert len(long.slug) == 128 and long.slug.startswith("m2_paper-c1=1-c2=1")  # a hash ends the folder name
     job = Job("Angle", "vertical", spec, 3, 5)
     s = train_settings(job, Path("W/demos/vertical/Angle"), StudyConfig(("Angle",), ("vertical",), (spec,)))
     assert (s.method, s.alpha, s.c1, s.n_z, s.s_max, s.holdout, s.seed) == ("m2", "linear", 10.0, 12, None, (5,), 3)
@@ -104,8 +112,7 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     argv = ["--quick", "--methods", "m2_coupling", "bc", "--workers", "2", "--no-plots", "--no-progress"]
     assert tool.main([*argv, "--work", str(via_ray / "work"), "--out", str(via_ray / "out")]) == 0
     again = json.loads((via_ray / "out" / "results.json").read_text())["records"]
-    strip = lambda recs: [{k: v for k, v in r.items() if not k.endswith("_s") and k != "run_dir"} for r in recs]  # noqa: E731
-    assert strip(again) == strip(res["records"])
+    assert untimed(again) == untimed(res["records"])
     assert tool.main(["--quick", "--methods", "m9", "--work", str(work), "--out", str(tmp_path / "o2")]) == 2
     assert "valid" in capsys.readouterr().err
 

@@ -151,7 +151,7 @@ def test_round_schedule_is_a_cosine_per_round():
     assert first(0) == pytest.approx(0.1) and first(10) == pytest.approx(1.0) and first(109) == pytest.approx(0.05)
     assert later(110) == pytest.approx(0.3) and later(159) == pytest.approx(0.05)
     assert later(135) == pytest.approx(0.05 + 0.125 * (1 + math.cos(math.pi * 25 / 49)))
-    assert round_schedule(TrainSettings(demo_dir="d"), 0, 0, 100) is None  # constant: the loop's warm-up
+    assert round_schedule(TrainSettings(demo_dir="d", lr_schedule="constant"), 0, 0, 100) is None  # the loop's warm-up
 
 
 def test_loop_check_runs_every_k_steps_and_at_the_end_and_stops_as_converged():

@@ -112,6 +112,10 @@ def test_cli_smoke_and_errors(tmp_path, capsys):
         "6",
         "--max-iters",
         "5",
+        "--round-iters",
+        "2",
+        "--val-every",
+        "2",
         "--no-progress",
         "--out",
         str(out),
@@ -121,6 +125,7 @@ def test_cli_smoke_and_errors(tmp_path, capsys):
     assert "held-out torque RMSE" in res.stdout
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["method"] == "m2" and cfg["alpha"] == "linear" and cfg["linear_offset"] is True
+    assert cfg["training"]["rounds"] == 2 and cfg["data"]["validation"] == [1]  # the defaults: rounds, validation
     assert main(cmd[3:]) == 2  # same command again: refuses to overwrite the run
     assert "--resume to continue it or --overwrite" in capsys.readouterr().err
     assert main(["--demos", str(tiny_demos()), "--method", "dagger"]) == 2

@@ -28,10 +28,16 @@ def test_overflowing_loss_weight_is_a_no_op_and_the_old_run_survives(tmp_path, c
     with pytest.raises(TrainingDivergedError, match="no parameter changed"):
         train(tiny_settings(out, max_iters=5, c4=1e300), overwrite=True)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
-    args = ["--demos", str(tiny_demos()), "--shape", SHAPE, "--n-z", "8", "--max-iters", "5", "--no-progress"]
-    assert train_main([*args, "--c4", "1e300", "--out", str(tmp_path / "cli")]) == 1
+    # the paper's one loop: every parameter sits in the overflowing term (with the default rounds,
+    # the on-policy identification episodes still move the embedding)
+    args = ["--demos", str(tiny_demos()), "--shape", SHAPE, "--n-z", "8", "--preset", "m2_paper", "--no-progress"]
+    assert train_main([*args, "--max-iters", "5", "--c4", "1e300", "--out", str(tmp_path / "cli")]) == 1
     err = capsys.readouterr().err
     assert "train-policy: training failed: training after 5 iterations is unusable: no parameter changed" in err
+    # the defaults: the rounds' identification episodes still move part of the model; the loss's size is caught
+    argv = ["--demos", str(tiny_demos()), "--shape", SHAPE, "--n-z", "8", "--no-progress", "--c4", "1e300"]
+    assert train_main([*argv, "--max-iters", "4", "--round-iters", "2", "--out", str(tmp_path / "cli2")]) == 1
+    assert "beyond what float64 gradients carry" in capsys.readouterr().err and not (tmp_path / "cli2").exists()
 
 
 def test_a_normal_run_passes_and_records_its_start():

@@ -29,10 +29,13 @@ def tiny_demos() -> Path:
 
 
 def tiny_settings(out: Path, **kw):
-    """Fast TrainSettings on the tiny demos (small lifted space, a few dozen iterations)."""
+    """Fast TrainSettings on the tiny demos: the paper's one loop (no validation or rounds), a small
+    lifted space, a few dozen iterations."""
     from arm_imitation.learn.config import TrainSettings
+    from arm_imitation.learn.policies import PAPER_RECIPE
 
     base = dict(
+        PAPER_RECIPE,
         demo_dir=tiny_demos() / SHAPE,
         out=Path(out),
         n_z=8,

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from arm_imitation.paper.closed_loop.study import StudyConfig, jobs, parse_method, record_shape, run_job
+from arm_imitation.paper.closed_loop.study import StudyConfig, jobs, parse_method, record_shape, run_job, untimed
 from arm_imitation.sweep.runner import RunnerConfig, Task, connect, run
 from arm_imitation.sweep.store import job_key
 
@@ -30,8 +30,9 @@ def noop(i: int) -> int:
     return i
 
 
-def grid_run(work: Path, demos: Path, cfg: StudyConfig, workers: int) -> tuple[float, list[dict]]:
-    """Wall time and records of the grid on a local Ray with ``workers`` CPUs (fresh runs folder)."""
+def grid_run(work: Path, demos: Path, cfg: StudyConfig, workers: int) -> tuple[float, float, list[dict]]:
+    """Wall time, summed task time and records of the grid on a local Ray with ``workers`` CPUs
+    (fresh runs folder)."""
     shutil.rmtree(work, ignore_errors=True)
     (work / "demos").parent.mkdir(parents=True, exist_ok=True)
     (work / "demos").symlink_to(demos)
@@ -46,7 +47,7 @@ def grid_run(work: Path, demos: Path, cfg: StudyConfig, workers: int) -> tuple[f
     bad = [o.error for o in outs if not o.ok]
     if bad:
         raise RuntimeError(bad[0])
-    return wall, [{k: v for k, v in o.value.items() if not k.endswith("_s") and k != "run_dir"} for o in outs]
+    return wall, sum(o.seconds for o in outs), [untimed(o.value) for o in outs]
 
 
 def overhead(n: int = 200) -> tuple[float, float]:
@@ -70,12 +71,16 @@ def main(argv: list[str] | None = None) -> int:
     for v in VARIANTS:
         for s in SHAPES:
             record_shape(root / "demos", v, s)
-    one, rec1 = grid_run(root / "w1", root / "demos", cfg, 1)
-    two, rec2 = grid_run(root / "w2", root / "demos", cfg, 2)
+    one, busy1, rec1 = grid_run(root / "w1", root / "demos", cfg, 1)
+    two, busy2, rec2 = grid_run(root / "w2", root / "demos", cfg, 2)
     ray_s, inline_s = overhead()
     print(
         f"16-job grid (max_iters {args.max_iters}): 1 worker {one:.1f} s, 2 workers {two:.1f} s, "
         f"speed-up {one / two:.2f}x; identical records: {rec1 == rec2}"
+    )
+    print(
+        f"summed task time: {busy1:.1f} s with 1 worker, {busy2:.1f} s with 2 "
+        f"(2-worker busy fraction {busy2 / (2 * two):.2f})"
     )
     print(
         f"per-task overhead: {1e3 * ray_s:.2f} ms through Ray vs {1e3 * inline_s:.3f} ms in process "

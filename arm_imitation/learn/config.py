@@ -17,7 +17,7 @@ import numpy as np
 
 from arm_imitation import __version__
 from arm_imitation.errors import ConfigError
-from arm_imitation.learn.policies import METHODS
+from arm_imitation.learn.policies import METHODS, PAPER_RECIPE
 from arm_imitation.settings import check_choices, option
 from arm_imitation.task.state import STATE_SPACES
 
@@ -57,7 +57,7 @@ class TrainSettings:
     holdout: tuple[int, ...] | None = option(
         None, "demo index kept out of training (repeatable; default: the highest index)", metavar="K"
     )
-    max_iters: int = option(1500, "full-batch Adam iterations", flag=("--max-iters", "--epochs"))
+    max_iters: int = option(600, "full-batch Adam iterations of the first fit", flag=("--max-iters", "--epochs"))
     lr: float = option(1e-2, "Adam step size (after the warm-up)")
     patience: int = option(200, "early stop after this many non-improving iterations (0: never)")
     min_delta: float = option(1e-3, "relative improvement of the best loss that resets the patience")
@@ -68,9 +68,10 @@ class TrainSettings:
     progress: bool = option(True, "show a progress bar")
     plots: bool = option(True, "draw the loss curves into loss.png")
     stop_after: int | None = option(None, "test hook: behave as interrupted after this many iterations", cli=False)
-    # Closed-loop imitation options (learn/rounds.py). Each default keeps the paper's recipe above.
+    # Closed-loop imitation options (learn/rounds.py). The defaults are the recipe chosen on validation
+    # shapes (docs/method.md); policies.PAPER_RECIPE holds the paper's values.
     loss_closed_loop: str = option(
-        "one_step",
+        "multi_step",
         "M2 closed-loop term: the paper's one-step |z̃⁺ − A_CL z̃|², multi-step A_CL simulation windows "
         "(|z̃_{s+t} − A_CLᵗ z̃_s|², as M1), or both",
         choices=STEP_MODES,
@@ -87,7 +88,7 @@ class TrainSettings:
     id_horizon: int = option(10, "transitions per multi-step identification window")
     id_stride: int = option(2, "samples between two identification windows")
     cl_mask: str = option(
-        "all",
+        "label",
         "closed-loop terms on every episode (the paper), or only on episodes whose applied torque is "
         "the expert's label ('label': not the torque-noise, on-policy or rest episodes)",
         choices=CL_MASKS,
@@ -97,12 +98,16 @@ class TrainSettings:
     )
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
-    rounds: int = option(0, "on-policy aggregation rounds (DAgger) after the first fit (0: none)")
+    rounds: int = option(
+        2,
+        "on-policy aggregation rounds (DAgger) after the first fit (0: none; BC runs them only when the "
+        "on-policy episodes feed its imitation, --agg-use both or imit)",
+    )
     round_iters: int = option(300, "Adam iterations of each aggregation round")
     agg_perturbed: int = option(2, "aggregation: perturbed starts per training demo and round")
     agg_pushes: int = option(1, "aggregation: pushes per training demo and round (besides the nominal start)")
     agg_use: str = option(
-        "both", "what the on-policy episodes feed: identification and imitation, or one of them", choices=AGG_USES
+        "ident", "what the on-policy episodes feed: identification and imitation, or one of them", choices=AGG_USES
     )
     agg_label: str = option(
         "time",
@@ -112,23 +117,23 @@ class TrainSettings:
     agg_recovery: int = option(0, "control steps of expert recovery episodes from visited states (0: none)")
     agg_recovery_every: int = option(15, "one recovery episode every this many samples of an on-policy rollout")
     lr_schedule: str = option(
-        "constant", "step size per round: constant lr (after the warm-up), or a cosine decay", choices=LR_SCHEDULES
+        "cosine", "step size per round: constant lr (after the warm-up), or a cosine decay", choices=LR_SCHEDULES
     )
     lr_final_ratio: float = option(0.05, "cosine schedule: the step size at the end of a round, relative to lr")
-    round_lr_ratio: float = option(0.3, "cosine schedule: the step size at the start of rounds >= 1, relative to lr")
+    round_lr_ratio: float = option(0.05, "cosine schedule: the step size at the start of rounds >= 1, relative to lr")
     c_gain: float = option(0.0, "weight of the feedback-gain term |(J_π − J_expert) P⊥|² (0: none)")
     gain_samples: int = option(512, "recorded samples with feedback-gain labels")
     gain_where: str = option(
         "all", "gain labels on every recorded sample, or only where the reference is at rest", choices=GAIN_WHERE
     )
     val_demo: int | None = option(
-        None,
+        -1,
         "validation demo for early stopping and best-checkpoint selection, neither trained on nor scored "
-        "(-1: the highest demo below the held-out one; default: no validation)",
+        "(-1: the highest demo below the held-out one; 'none': no validation)",
         metavar="K",
     )
-    val_every: int = option(50, "iterations between two validation checks")
-    val_patience: int = option(8, "validation checks without improvement before a round stops")
+    val_every: int = option(100, "iterations between two validation checks")
+    val_patience: int = option(100, "validation checks without improvement before a round stops")
 
     def __post_init__(self) -> None:
         check_choices(self)
@@ -143,9 +148,14 @@ class TrainSettings:
         _check_counts(self)
 
     def extended(self) -> bool:
-        """True when any closed-loop imitation option is off its default (training then runs
-        :mod:`arm_imitation.learn.rounds`; with every default the paper's recipe runs unchanged)."""
-        return any(getattr(self, name) != default for name, default in _DEFAULTS.items())
+        """True when any closed-loop imitation option is off the paper's value (:data:`PAPER_RECIPE`;
+        training then runs :mod:`arm_imitation.learn.rounds`, else the paper's one loop)."""
+        return any(getattr(self, name) != value for name, value in PAPER_RECIPE.items() if name != "max_iters")
+
+    def aggregation_rounds(self) -> int:
+        """The rounds that run: all of ``rounds`` for M2; for BC only when the on-policy episodes feed
+        its imitation (``agg_use`` both or imit), since BC has no identification to feed."""
+        return self.rounds if self.method == "m2" or self.agg_use != "ident" else 0
 
     def loop_config(self):
         """The optimisation loop's settings."""
@@ -162,9 +172,6 @@ class TrainSettings:
 _FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
 EXTENDED_FIELDS = tuple(_FIELDS[_FIELDS.index("stop_after") + 1 :])
 """The closed-loop imitation options (declared after ``stop_after``), stored in config.json["training"]."""
-_SWITCHES = ("loss_closed_loop", "loss_identification", "cl_mask", "alpha_bound", "rest_per_demo", "rounds")
-_SWITCHES += ("lr_schedule", "c_gain", "val_demo")
-_DEFAULTS = {name: TrainSettings.__dataclass_fields__[name].default for name in _SWITCHES}
 
 
 def _check_counts(s: TrainSettings) -> None:

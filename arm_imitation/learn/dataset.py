@@ -243,6 +243,8 @@ def file_hashes(demo_dir: Path) -> tuple[list[dict], str]:
 def resolve_holdout(demos: list[int], holdout: tuple[int, ...] | None) -> tuple[int, ...]:
     """Validated held-out indices: default = the highest demo index; at least one demo must train."""
     present = sorted(set(demos))
+    if not present:
+        raise ConfigError("no clean demo (demo_<k>_clean.mcap) is recorded: nothing to train on")
     chosen = (present[-1],) if holdout is None else tuple(sorted(set(int(k) for k in holdout)))
     missing = [k for k in chosen if k not in present]
     if missing:

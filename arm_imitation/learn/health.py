@@ -6,7 +6,8 @@ state) and before the first iteration; :func:`check` compares the trained model 
 
 * **no-op**: iterations ran but not one parameter changed (e.g. gradients so large that Adam's
   normalised step underflows to zero: ``--c4 1e300``);
-* **non-finite**: a parameter is NaN or infinite;
+* **non-finite**: a parameter is NaN or infinite, or the last logged loss is NaN, infinite or so large
+  (``loss_ceiling``) that Adam's squared gradients overflow and freeze part of the model;
 * **loss growth**: the last logged total loss exceeds ``loss_growth`` × the first (``--lr 1e6``);
 * **held-out error**: the held-out torque RMSE (N·m, the expert's labels through the deployed
   torque) exceeds ``heldout_growth`` × its value at the start *and* ``heldout_floor`` × the RMS of
@@ -35,6 +36,7 @@ class HealthLimits:
     loss_growth: float = 1e3
     heldout_growth: float = 10.0
     heldout_floor: float = 0.5
+    loss_ceiling: float = 1e150  # a larger loss squares past float64's range inside Adam
 
 
 @dataclass
@@ -72,7 +74,12 @@ def _findings(kind, model, data, base: Baseline, history: list[dict], limits: He
         out.append("no parameter changed (the optimiser's steps were zero: check --lr and the loss weights c1..c4)")
     if not all(bool(torch.isfinite(v).all()) for v in now.values() if v.is_floating_point()):
         out.append("a parameter became NaN or infinite")
-    if history and history[-1]["total"] > limits.loss_growth * history[0]["total"]:
+    if history and not abs(history[-1]["total"]) <= limits.loss_ceiling:
+        out.append(
+            f"the loss is {history[-1]['total']:.4g}, beyond what float64 gradients carry "
+            "(a loss weight c1..c4 or the data overflows)"
+        )
+    elif history and history[-1]["total"] > limits.loss_growth * history[0]["total"]:
         out.append(f"the loss grew from {history[0]['total']:.4g} to {history[-1]['total']:.4g}")
     t = data.heldout if len(data.heldout) else data.train
     scale = float(np.sqrt(np.mean(np.sum(t.u_expert**2, axis=1)))) if len(t) else 0.0

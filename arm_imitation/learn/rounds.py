@@ -1,8 +1,9 @@
 """Training with the closed-loop imitation options: masked and multi-step losses, rest episodes,
 validation selection, feedback-gain labels and on-policy aggregation rounds.
 
-``learn.training.train`` runs this when :meth:`TrainSettings.extended` (any such option on); with
-every default the paper's recipe runs there unchanged. Flow (one shape, one seed):
+``learn.training.train`` runs this when :meth:`TrainSettings.extended` (any such option off the
+paper's value, as with the defaults; with ``policies.PAPER_RECIPE`` the paper's one loop runs there
+instead). Flow (one shape, one seed):
 
 1. Split (:func:`split_demos`): the test holdout (``--holdout``, default the highest demo) and the
    validation demo (``--val-demo``) are both kept out of training; config.json records
@@ -17,8 +18,10 @@ every default the paper's recipe runs there unchanged. Flow (one shape, one seed
 4. Rounds r = 1..``rounds``: from the best checkpoint so far, the policy runs on the arm from
    training-side starts (:func:`arm_imitation.learn.aggregation.collect`), the labelled episodes join
    the data, and Adam continues for ``round_iters`` iterations (selection continues).
-5. The selected checkpoint is what the run saves. BC takes the same path (its imitation sees every
-   labelled sample, aggregated ones included): BC with the same on-policy data.
+5. The selected checkpoint is what the run saves. BC takes the same path when the on-policy episodes
+   feed its imitation (``agg_use`` both or imit: BC with the same on-policy data); with ``agg_use``
+   ident (the default, for M2's identification) BC runs no rounds
+   (:meth:`TrainSettings.aggregation_rounds`).
 
 Not resumable (``--resume`` is refused); deterministic for a fixed thread count.
 """
@@ -46,7 +49,10 @@ def split_demos(settings: TrainSettings) -> tuple[tuple[int, ...], tuple[int, ..
     from arm_imitation.learn.dataset import resolve_holdout
     from arm_imitation.learn.validation import resolve_validation
 
-    parsed = [parse_episode_file(p.name) for p in Path(settings.demo_dir).glob("demo_*.mcap")]
+    folder = Path(settings.demo_dir)
+    if not folder.is_dir():
+        raise ConfigError(f"demo directory {str(folder)!r} does not exist")
+    parsed = [parse_episode_file(p.name) for p in folder.glob("demo_*.mcap")]
     present = sorted({k for k, tag in filter(None, parsed) if tag == "clean"})
     test = resolve_holdout(present, settings.holdout)
     return test, resolve_validation(settings.val_demo, present, test)
@@ -115,7 +121,7 @@ class RoundsTrainer:
 
     def _sides(self):
         s = self.s
-        if not (s.rounds > 0 or (s.rest_per_demo > 0 and self.m2) or s.c_gain > 0):
+        if not (s.aggregation_rounds() > 0 or (s.rest_per_demo > 0 and self.m2) or s.c_gain > 0):
             return []
         from arm_imitation.learn.aggregation import training_sides
 
@@ -222,7 +228,7 @@ class RoundsTrainer:
     def run(self, should_stop) -> LoopState:
         """Every round (see the module docstring); the selected parameters are loaded at the end."""
         state = LoopState()
-        for r in range(self.s.rounds + 1):
+        for r in range(self.s.aggregation_rounds() + 1):
             if r:
                 self._aggregate(r - 1)
             t0, begin = time.perf_counter(), state.step
@@ -268,10 +274,10 @@ class RoundsTrainer:
 
 
 def check_resumable(settings: TrainSettings, resume: bool) -> None:
-    """ConfigError for ``--resume`` with any closed-loop imitation option on."""
+    """ConfigError for ``--resume`` off the paper's recipe (the defaults included)."""
     if resume and settings.extended():
         raise ConfigError(
-            "--resume is not supported with the closed-loop imitation options (multi-step or masked losses, "
-            "bounded α, rest episodes, aggregation rounds, validation, lr schedule, gain labels); "
-            "rerun with --overwrite"
+            "--resume is not supported with the closed-loop imitation options (the defaults: multi-step or "
+            "masked losses, validation, lr schedule, aggregation rounds; also bounded α, rest episodes, gain "
+            "labels); rerun with --overwrite, or train with --preset m2_paper / bc_paper to be able to resume"
         )

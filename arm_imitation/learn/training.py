@@ -7,9 +7,9 @@ metrics.json, certificate.json (M2), loss.png (unless ``settings.plots`` is off)
 resume.safetensors/resume.json, committed together under a lock
 (:class:`arm_imitation.rundir.RunCommit`): the output folder is checked before any work, and a run
 that diverged or changed nothing (:mod:`arm_imitation.learn.health`) is not written at all. With
-any closed-loop imitation option on (:meth:`TrainSettings.extended`) the fit is
-:class:`arm_imitation.learn.rounds.RoundsTrainer` (validation split, masked / multi-step losses,
-aggregation rounds); with the defaults it is the paper's recipe, unchanged.
+the defaults (any closed-loop imitation option off the paper's value, :meth:`TrainSettings.extended`)
+the fit is :class:`arm_imitation.learn.rounds.RoundsTrainer` (validation split, masked / multi-step
+losses, aggregation rounds); with ``policies.PAPER_RECIPE`` it is the paper's recipe in one loop.
 """
 
 from __future__ import annotations

@@ -16,12 +16,11 @@ u_n = u / u_scale):
   with attributes ``K`` and ``P`` (None where the policy has no lifted model).
 
 :data:`PRESETS` names the method variants the studies compare and ``train-policy --preset`` offers:
-the paper's ``m2_coupling``, ``m2_linear``, ``bc``, and the closed-loop imitation recipes
-``m2_imitating`` (multi-step closed-loop loss on the label-masked episodes, cosine step size,
-validation with best-checkpoint keeping), ``bc_validated`` (BC with the same schedule and
-selection), ``m2_aggregated`` (m2_imitating plus two on-policy aggregation rounds whose
-transitions feed the identification only, and feedback-gain labels at rest) and ``bc_aggregated``
-(bc_validated plus two aggregation rounds: BC with the same on-policy data).
+``m2_coupling``, ``m2_linear`` and ``bc`` are the defaults (the closed-loop imitation recipe:
+multi-step closed-loop loss on the label-masked episodes, cosine step size, validation with
+best-checkpoint keeping, two aggregation rounds feeding M2's identification), ``bc_aggregated`` is
+BC whose rounds feed its imitation (BC with the same on-policy data), and the ``*_paper`` presets are
+the paper's training (:data:`PAPER_RECIPE`).
 This module imports nothing heavy, so listing methods costs nothing.
 """
 
@@ -35,25 +34,29 @@ import numpy as np
 from arm_imitation.errors import CheckpointError, ConfigError
 
 METHODS = ("m2", "bc")
-_VALIDATED = {"lr_schedule": "cosine", "max_iters": 600, "val_demo": -1, "val_every": 100, "val_patience": 100}
-_IMITATING = {"loss_closed_loop": "multi_step", "cl_mask": "label", **_VALIDATED}
-_ROUNDS = {"rounds": 2, "round_iters": 300, "round_lr_ratio": 0.05}
-_GAINS_AT_REST = {"c_gain": 1.0, "gain_where": "rest", "gain_samples": 256}
+PAPER_RECIPE: dict = {
+    "max_iters": 1500,
+    "loss_closed_loop": "one_step",
+    "loss_identification": "one_step",
+    "cl_mask": "all",
+    "alpha_bound": False,
+    "rest_per_demo": 0,
+    "rounds": 0,
+    "lr_schedule": "constant",
+    "c_gain": 0.0,
+    "val_demo": None,
+}
+"""The paper's training as TrainSettings fields (one-step losses on every episode, constant-lr Adam
+for 1500 iterations, no validation, no aggregation); any of these switches off its value here selects
+:mod:`arm_imitation.learn.rounds`."""
 PRESETS: dict[str, dict] = {
     "m2_coupling": {"method": "m2", "alpha": "coupling"},
     "m2_linear": {"method": "m2", "alpha": "linear"},
     "bc": {"method": "bc"},
-    "m2_imitating": {"method": "m2", "alpha": "coupling", **_IMITATING},
-    "bc_validated": {"method": "bc", **_VALIDATED},
-    "m2_aggregated": {
-        "method": "m2",
-        "alpha": "coupling",
-        **_IMITATING,
-        **_ROUNDS,
-        "agg_use": "ident",
-        **_GAINS_AT_REST,
-    },
-    "bc_aggregated": {"method": "bc", **_VALIDATED, **_ROUNDS},
+    "bc_aggregated": {"method": "bc", "agg_use": "both"},
+    "m2_paper": {"method": "m2", "alpha": "coupling", **PAPER_RECIPE},
+    "m2_linear_paper": {"method": "m2", "alpha": "linear", **PAPER_RECIPE},
+    "bc_paper": {"method": "bc", **PAPER_RECIPE},
 }
 """Study method name -> the TrainSettings fields it sets."""
 

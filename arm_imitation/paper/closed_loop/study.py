@@ -237,6 +237,16 @@ def run_job(job: Job, work: Path, cfg: StudyConfig) -> dict:
     }
 
 
+def untimed(value):
+    """``value`` (a job record) without its wall-clock fields (keys ending in ``_s``, at any depth)
+    and its run folder: what two runs of the same job must agree on."""
+    if isinstance(value, dict):
+        return {k: untimed(v) for k, v in value.items() if not k.endswith("_s") and k != "run_dir"}
+    if isinstance(value, list):
+        return [untimed(v) for v in value]
+    return value
+
+
 def study_from_dict(values: dict) -> StudyConfig:
     """StudyConfig of a grid file's contents: shapes, variants, methods (spec strings), seeds, folds
     (or "all"), scenarios, n_perturbed, n_pushes, max_iters, threads (ConfigError on anything else)."""
