@@ -203,17 +203,33 @@ def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def bc_labels(cfg: StudyConfig) -> list[str]:
+    """Labels of the study's behavioural-cloning methods (the references of the paired comparisons)."""
+    from arm_imitation.learn.policies import preset
+
+    return [m.label for m in cfg.methods if {**preset(m.name), **dict(m.options)}.get("method") == "bc"]
+
+
+def paired_sections(paired: dict[str, dict]) -> str:
+    if not paired:
+        return "BC not in this run."
+    return "\n\n".join(f"Against `{ref}`:\n\n{paired_md(block, ref)}" for ref, block in paired.items())
+
+
 def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -> dict:
-    block, paired = overall(records, cfg.scenarios), paired_vs(records)
-    atomic_write_json(
-        out / "results.json", {"meta": meta, "records": records, "overall": block, "paired_vs_bc": paired}
-    )
+    """results.json (records, the overall block, ``paired``: reference -> method -> paired comparison,
+    and ``paired_vs_bc``: the first BC reference's block) and table.md in ``out``."""
+    block = overall(records, cfg.scenarios)
+    paired = {ref: p for ref in bc_labels(cfg) if (p := paired_vs(records, ref))}
+    first = next(iter(paired.values()), {})
+    doc = {"meta": meta, "records": records, "overall": block, "paired": paired, "paired_vs_bc": first}
+    atomic_write_json(out / "results.json", doc)
     text = (
         f"# Closed-loop study\n\ncommand: `{meta['command']}`\n\nwall time {meta['wall_s']:.0f} s, "
         f"{len(records)} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
         f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
         f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
-        f" seed, fold; nominal nse_task)\n\n{paired_md(paired) if paired else 'BC not in this run.'}\n"
+        f" seed, fold; nominal nse_task)\n\n{paired_sections(paired)}\n"
         f"\n## The expert row (the recording's expert through the same scenarios)\n\n"
         f"{expert_md(records, cfg.scenarios)}\n"
     )

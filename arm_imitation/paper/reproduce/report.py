@@ -88,7 +88,7 @@ def fig4c_claims(out: Path) -> list[str]:
     if not meds:
         return []
     best = min(meds, key=lambda m: meds[m] if meds[m] is not None else float("inf"))
-    agree = "agree" if best == "m2_linear:c1=100" else "DISAGREE"
+    agree = "agree" if best == CLOSED_LOOP_METHODS[2] else "DISAGREE"  # M2 linear α with c1 = 100
     listed = ", ".join(f"{m} {v:.3g}" if v is not None else f"{m} inf" for m, v in meds.items())
     lines = [
         f"- Fig. 4(c): lowest median closed-loop nominal NSE is M2 linear α with c1 = 100: ours {best} "
@@ -104,8 +104,8 @@ def fig4c_claims(out: Path) -> list[str]:
     for m, c in doc.get("paired_vs_bc", {}).items():
         sig = "excludes 0" if c["ci_excludes_zero"] else "includes 0: not significant"
         lines.append(
-            f"- Fig. 4(c): paired nominal NSE difference {m} − bc: {c['median']:+.3g} [95% CI {c['lo']:+.3g}, "
-            f"{c['hi']:+.3g}] ({sig}), Wilcoxon p = {c['wilcoxon_p']:.3g} (n = {c['n']})"
+            f"- Fig. 4(c): paired nominal NSE difference {m} − {CLOSED_LOOP_METHODS[-1]}: {c['median']:+.3g} "
+            f"[95% CI {c['lo']:+.3g}, {c['hi']:+.3g}] ({sig}), Wilcoxon p = {c['wilcoxon_p']:.3g} (n = {c['n']})"
         )
     return lines
 

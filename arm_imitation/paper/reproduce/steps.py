@@ -28,7 +28,13 @@ from arm_imitation.atomic import atomic_write_json
 ROOT = Path(__file__).resolve().parents[3]
 
 STEPS = ("fig4ab", "fig3", "fig4c_fig5", "fig6")
-CLOSED_LOOP_METHODS = ("m2_linear", "m2_linear:c1=10", "m2_linear:c1=100", "m2_coupling:c1=100", "bc")
+CLOSED_LOOP_METHODS = (  # the paper's training (policies.PAPER_RECIPE)
+    "m2_linear_paper",
+    "m2_linear_paper:c1=10",
+    "m2_linear_paper:c1=100",
+    "m2_paper:c1=100",
+    "bc_paper",
+)
 CLOSED_LOOP_SHAPES = ("Angle", "CShape", "Sine", "WShape")
 CLOSED_LOOP_FOLDS = ("0", "3", "6")
 LOG = "reproduce_log.json"
