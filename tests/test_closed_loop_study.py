@@ -141,3 +141,11 @@ def test_paired_vs_bc_pairs_by_job_and_treats_double_failures_as_ties():
     c = paired_vs(recs)["m2"]
     assert c["n"] == 3 and c["median"] == 0.0 and c["fraction_values_lower"] == pytest.approx(1 / 3)
     assert paired_vs([r for r in recs if r["method"] == "m2"]) == {}
+
+
+def test_every_bc_method_of_a_study_is_a_paired_reference():
+    from arm_imitation.paper.closed_loop.report import bc_labels
+
+    specs = ("m2_coupling", "bc", "bc_aggregated", "m2_paper:c1=100", "bc_paper:lr=0.003")
+    cfg = StudyConfig(("Angle",), ("vertical",), tuple(parse_method(m) for m in specs))
+    assert bc_labels(cfg) == ["bc", "bc_aggregated", "bc_paper:lr=0.003"]
