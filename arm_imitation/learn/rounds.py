@@ -2,8 +2,8 @@
 validation selection, feedback-gain labels and on-policy aggregation rounds.
 
 ``learn.training.train`` runs this when :meth:`TrainSettings.extended` (any such option off the
-paper's value, as with the defaults; with ``policies.PAPER_RECIPE`` the paper's one loop runs there
-instead). Flow (one shape, one seed):
+paper's value, as with the defaults; with ``policies.PAPER_RECIPE`` it runs the paper's one loop
+itself). Flow (one shape, one seed):
 
 1. Split (:func:`split_demos`): the test holdout (``--holdout``, default the highest demo) and the
    validation demo (``--val-demo``) are both kept out of training; config.json records
