@@ -11,7 +11,9 @@ import torch
 from scipy.interpolate import CubicSpline
 
 from arm_imitation.errors import ConfigError, UnknownShapeError
+from arm_imitation.eval.scoring import nse
 from arm_imitation.koopman.converse import least_squares_A, shrink_to_schur
+from arm_imitation.paper.m1 import protocol
 from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.paper.m1 import skel as ml
 from arm_imitation.paper.m1.methods import get_method
@@ -50,7 +52,7 @@ def test_folds_use_the_regenerated_resampling_exactly(tmp_path):
     np.savez(path, *[regenerate(d)[1] for d in shape.demos])  # a resampled file, regenerated and read back
     stored = np.load(path)
     states = [stored[f"arr_{i}"] for i in range(7)]
-    fold = ml.make_fold("Khamesh", 2)
+    fold = protocol.make_fold("Khamesh", 2)
     assert np.array_equal(fold.test, states[2])  # 0.0 difference, not merely close
     for x, ref in zip(fold.train, [s for i, s in enumerate(states) if i != 2]):
         assert np.array_equal(x * fold.scale, ref) or np.abs(x * fold.scale - ref).max() <= 1e-13 * np.abs(ref).max()
@@ -65,7 +67,7 @@ def test_folds_use_the_regenerated_resampling_exactly(tmp_path):
 
 @pytest.mark.parametrize("fold_id", [0, 6])
 def test_fold_holds_out_one_demo_and_scales_by_training_max(fold_id):
-    fold = ml.make_fold("Sine", fold_id)
+    fold = protocol.make_fold("Sine", fold_id)
     states = [lasa.state_authors(d) for d in lasa.load_shape("Sine").demos]
     train = [s for i, s in enumerate(states) if i != fold_id]
     assert fold.shape == "Sine" and fold.fold == fold_id and len(fold.train) == 6
@@ -78,15 +80,15 @@ def test_fold_holds_out_one_demo_and_scales_by_training_max(fold_id):
 
 def test_scaling_ignores_the_test_demo():
     all7 = np.abs(np.concatenate([lasa.state_authors(d) for d in lasa.load_shape("Angle").demos])).max(0)
-    scales = np.array([ml.make_fold("Angle", k).scale for k in range(7)])
+    scales = np.array([protocol.make_fold("Angle", k).scale for k in range(7)])
     assert (scales <= all7).all() and (scales < all7).any()
 
 
 def test_bad_fold_and_shape_are_clear_errors():
     with pytest.raises(ConfigError, match=r"\[0, 1, 2, 3, 4, 5, 6\]"):
-        ml.make_fold("Angle", 7)
+        protocol.make_fold("Angle", 7)
     with pytest.raises(UnknownShapeError, match="Angle"):
-        ml.make_fold("angle", 0)
+        protocol.make_fold("angle", 0)
     with pytest.raises(ConfigError, match="valid"):
         ml.SkelConfig(init="converse")
     with pytest.raises(ConfigError, match="skel"):
@@ -96,11 +98,11 @@ def test_bad_fold_and_shape_are_clear_errors():
 def test_metrics_are_exact_on_known_cases():
     rng = np.random.default_rng(0)
     true = rng.normal(size=(50, 4))
-    assert ml.nse(true, true) == 0.0
-    assert ml.nse(np.zeros_like(true), true) == pytest.approx(1.0, abs=1e-15)  # "predict 0" scores 1
-    assert ml.nse(2 * true, true) == pytest.approx(1.0, abs=1e-15)
+    assert nse(true, true) == 0.0
+    assert nse(np.zeros_like(true), true) == pytest.approx(1.0, abs=1e-15)  # "predict 0" scores 1
+    assert nse(2 * true, true) == pytest.approx(1.0, abs=1e-15)
     shifted = true + np.array([3.0, 4.0, 7.0, -9.0])  # position offset (3, 4) mm -> RMSE 5 mm; vel ignored
-    assert ml.pos_rmse(shifted, true) == pytest.approx(5.0, abs=1e-12)
+    assert protocol.pos_rmse(shifted, true) == pytest.approx(5.0, abs=1e-12)
 
 
 def test_summarize_matches_numpy():
@@ -135,7 +137,7 @@ def small_model(folds, **kw):
 
 
 def test_identity_decoder_is_an_exact_left_inverse():
-    folds = ml.make_folds(["Angle"], [0, 1])
+    folds = protocol.make_folds(["Angle"], [0, 1])
     cfg, X, mask, model = small_model(folds)
     ml.identity_decoder_init(model, cfg.identity_offset)
     x = torch.from_numpy(np.random.default_rng(2).uniform(-2.9, 2.9, size=(2, 500, 4)))
@@ -146,7 +148,7 @@ def test_identity_decoder_is_an_exact_left_inverse():
 
 
 def test_feature_init_scale_scales_the_lifting_exactly():
-    folds = ml.make_folds(["Spoon"], [1])
+    folds = protocol.make_folds(["Spoon"], [1])
     X, mask = ml.pack(folds)
     x = X[:, :, :40]
     with torch.no_grad():
@@ -157,7 +159,7 @@ def test_feature_init_scale_scales_the_lifting_exactly():
 
 
 def test_lstsq_init_reproduces_the_shrunk_least_squares_matrix():
-    folds = ml.make_folds(["Line", "Worm"], [3])
+    folds = protocol.make_folds(["Line", "Worm"], [3])
     cfg, X, mask, model = small_model(folds)
     ml.lstsq_init(model, X, mask, cfg.rho_init, cfg.lstsq_norm)
     with torch.no_grad():
@@ -171,10 +173,10 @@ def test_lstsq_init_reproduces_the_shrunk_least_squares_matrix():
 
 
 def test_simulate_equals_stepwise_rollout_in_original_units():
-    folds = ml.make_folds(["Sshape"], [0, 4])
+    folds = protocol.make_folds(["Sshape"], [0, 4])
     cfg, X, mask, model = small_model(folds)
     x0 = np.stack([[f.test[0], f.test[5]] for f in folds])  # (E=2, B=2, 4) in mm, mm/s
-    sim = ml.simulate(model, folds, x0, 12)
+    sim = protocol.simulate(model, folds, x0, 12)
     with torch.no_grad():
         scale = torch.from_numpy(np.stack([f.scale for f in folds]))[:, None, :]
         z = model.encode(torch.from_numpy(x0) / scale)
@@ -184,7 +186,7 @@ def test_simulate_equals_stepwise_rollout_in_original_units():
 
 
 def test_fit_is_independent_of_batching_and_deterministic():
-    folds = ml.make_folds(["Angle", "JShape"], [1, 5])
+    folds = protocol.make_folds(["Angle", "JShape"], [1, 5])
     cfg = ml.SkelConfig(epochs=15, progress=False)
     together = mb.run_skel(folds, cfg).records
     alone = mb.run_skel([folds[2]], cfg).records[0]
@@ -192,11 +194,11 @@ def test_fit_is_independent_of_batching_and_deterministic():
     assert [r["nse"] for r in together] == [r["nse"] for r in again]  # bitwise repeatable
     for key in ("nse", "train_nse", "spectral_radius"):
         assert alone[key] == pytest.approx(together[2][key], rel=1e-8, abs=1e-12)
-    assert together[2]["seed"] == ml.fit_seed(0, "JShape", 1) != together[3]["seed"]
+    assert together[2]["seed"] == protocol.fit_seed(0, "JShape", 1) != together[3]["seed"]
 
 
 def test_plan_batches_partitions_folds_by_length():
-    folds = ml.make_folds(["Angle", "Snake", "Line"], range(7))
+    folds = protocol.make_folds(["Angle", "Snake", "Line"], range(7))
     batches = mb.plan_batches(folds, 4)
     flat = [i for b in batches for i in b]
     assert sorted(flat) == list(range(21)) and len(batches) == 6 and {len(b) for b in batches} <= {3, 4}
@@ -205,7 +207,7 @@ def test_plan_batches_partitions_folds_by_length():
 
 
 def test_ray_workers_give_identical_results(local_ray):
-    folds = ml.make_folds(["Trapezoid"], [0, 6])
+    folds = protocol.make_folds(["Trapezoid"], [0, 6])
     cfg = ml.SkelConfig(epochs=3, batch_size=1, threads=1, progress=False)
     serial = mb.run_skel(folds, cfg)
     parallel = mb.run_skel(folds, ml.SkelConfig(epochs=3, batch_size=1, threads=1, workers=2, progress=False))
@@ -215,13 +217,13 @@ def test_ray_workers_give_identical_results(local_ray):
 
 
 def test_short_training_lowers_the_loss_and_stays_stable():
-    folds = ml.make_folds(["Leaf_1"], [2])
+    folds = protocol.make_folds(["Leaf_1"], [2])
     cfg = ml.SkelConfig(epochs=60, warmup_epochs=10, lr=1e-3, progress=False)
     model, history = ml.train_skel(folds, cfg)
     assert history[-1] < 0.8 * history[0]  # below the least-squares initial point
-    rec = ml.score(model, folds)[0]
+    rec = protocol.score(model, folds)[0]
     assert 0.0 < rec["spectral_radius"] < 1.0 and np.isfinite(rec["nse"]) and rec["nse"] < 1.0
-    roll = ml.perturbed_rollouts(model, folds, 0, half_width_mm=5.0, horizon=5.0)
+    roll = protocol.perturbed_rollouts(model, folds, 0, half_width_mm=5.0, horizon=5.0)
     assert roll["perturbed"].shape == (9, 5 * len(folds[0].test), 4)
     start = np.linalg.norm(roll["perturbed"][:, 0, :2], axis=-1)
     assert (roll["final_dist_mm"] < 0.2 * start).all()  # every perturbed start heads to the goal
@@ -280,7 +282,7 @@ def test_pure_module_imports_no_simulator_or_plotting():
 
 
 def test_pack_windows_are_exact_suffixes_of_the_training_demos():
-    folds = ml.make_folds(["Angle", "Sine"], [2])
+    folds = protocol.make_folds(["Angle", "Sine"], [2])
     X1, m1 = ml.pack(folds)
     X3, m3 = ml.pack(folds, starts=(0, 10, 20))
     assert X3.shape[1] == 3 * X1.shape[1] and X3.shape[2] == X1.shape[2]

@@ -17,8 +17,9 @@ from dataclasses import dataclass
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.lkis import LKIS, LKISConfig, LKISTrainConfig, train_lkis
 from arm_imitation.koopman.soc import SOC, SOCConfig
+from arm_imitation.paper.m1.protocol import N_X, FoldData, fit_seed, score
 from arm_imitation.paper.m1.runner import BenchmarkRun, run_batched
-from arm_imitation.paper.m1.skel import N_X, FitExecution, FoldData, fit_seed, identity_decoder_init, pack, score
+from arm_imitation.paper.m1.skel import FitExecution, identity_decoder_init, pack
 
 
 @dataclass

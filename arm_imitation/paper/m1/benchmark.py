@@ -33,6 +33,7 @@ import torch
 from arm_imitation.arguments import Accumulate
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
+from arm_imitation.paper.m1 import protocol
 from arm_imitation.paper.m1 import runner as mb
 from arm_imitation.paper.m1 import skel as ml
 from arm_imitation.paper.m1.methods import METHODS, get_method
@@ -94,10 +95,10 @@ def selection(args) -> tuple[list[str], list[int], int]:
     shapes = args.shape or list(QUICK[set_name] if args.quick else SETS[set_name])
     for s in shapes:
         lasa.check_shape_name(s)
-    folds = args.fold if args.fold is not None else list(QUICK_FOLDS if args.quick else ml.FOLDS)
+    folds = args.fold if args.fold is not None else list(QUICK_FOLDS if args.quick else protocol.FOLDS)
     for k in folds:
-        if k not in ml.FOLDS:
-            raise ConfigError(f"--fold must be in {list(ml.FOLDS)}, got {k}")
+        if k not in protocol.FOLDS:
+            raise ConfigError(f"--fold must be in {list(protocol.FOLDS)}, got {k}")
     for s in args.plot_shapes or []:
         if s not in shapes:
             raise ConfigError(f"--plot-shapes {s!r} is not in this run; run shapes: {shapes}")
@@ -179,7 +180,7 @@ def plot_rollouts(run: mb.BenchmarkRun, folds: list, shapes: list[str], horizon:
         model, idx = next((m, idx) for m, idx in run.models if i in idx)
         sub = [folds[j] for j in idx]
         span = float(np.ptp(folds[i].test[:, :2], axis=0).max())
-        roll = ml.perturbed_rollouts(model, sub, idx.index(i), 0.1 * span, horizon)
+        roll = protocol.perturbed_rollouts(model, sub, idx.index(i), 0.1 * span, horizon)
         rec = run.records[i]
         panels.append({**roll, "title": f"{shape} fold {folds[i].fold}: NSE {rec['nse']:.3f}"})
         dists[f"{shape}/{folds[i].fold}"] = float(roll["final_dist_mm"].max())
@@ -250,7 +251,7 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
-    folds = ml.make_folds(shapes, fold_ids)
+    folds = protocol.make_folds(shapes, fold_ids)
     t0, c0 = time.perf_counter(), cpu_seconds()
     run = method.run(folds, cfg)
     summary = run_summary(args, argv, cfg, run, len(folds), time.perf_counter() - t0, cpu_seconds() - c0)

@@ -34,8 +34,8 @@ import torch
 from arm_imitation.arguments import Accumulate
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import ArmImitationError, ConfigError
+from arm_imitation.paper.m1 import protocol
 from arm_imitation.paper.m1 import runner as mb
-from arm_imitation.paper.m1 import skel as ml
 from arm_imitation.paper.m1.methods import get_method
 from arm_imitation.task import lasa
 
@@ -64,8 +64,8 @@ def check_args(args: argparse.Namespace) -> list[str]:
     shapes = list(dict.fromkeys(args.shapes[:1] if args.quick else args.shapes))
     for s in shapes:
         lasa.check_shape_name(s)
-    if args.fold not in ml.FOLDS:
-        raise ConfigError(f"--fold must be one of {list(ml.FOLDS)}, got {args.fold}")
+    if args.fold not in protocol.FOLDS:
+        raise ConfigError(f"--fold must be one of {list(protocol.FOLDS)}, got {args.fold}")
     if not (args.horizon > 0 and args.half_width > 0) or (args.epochs is not None and args.epochs < 1):
         raise ConfigError(
             f"need --horizon > 0, --half-width > 0, --epochs >= 1; got {args.horizon}, {args.half_width}, {args.epochs}"
@@ -75,22 +75,22 @@ def check_args(args: argparse.Namespace) -> list[str]:
     return shapes
 
 
-def train(method: str, folds: list[ml.FoldData], epochs: int | None, seed: int) -> mb.BenchmarkRun:
+def train(method: str, folds: list[protocol.FoldData], epochs: int | None, seed: int) -> mb.BenchmarkRun:
     """One batched fit of ``method`` ("skel" | "lkis") over ``folds`` (runner of lasa_m1_benchmark.py)."""
     m = get_method(method)
     opts = {"seed": seed, "workers": 1, "progress": False, **({"epochs": epochs} if epochs else {})}
     return m.run(folds, m.config(**opts))
 
 
-def _extent(fold: ml.FoldData) -> float:
+def _extent(fold: protocol.FoldData) -> float:
     return float(np.ptp(fold.test[:, :2], axis=0).max())
 
 
-def rollout_records(method: str, fold: ml.FoldData, roll: dict, half_width_mm: float) -> list[dict]:
+def rollout_records(method: str, fold: protocol.FoldData, roll: dict, half_width_mm: float) -> list[dict]:
     """One record per rollout (demo start first, then the perturbed grid) from perturbed_rollouts output;
     start positions are the commanded starts (mm), not the model's reconstruction of them."""
     paths = np.concatenate([roll["pred"][None], roll["perturbed"]])
-    starts = np.concatenate([fold.test[:1], ml.perturbed_starts(fold, half_width_mm)])[:, :2]
+    starts = np.concatenate([fold.test[:1], protocol.perturbed_starts(fold, half_width_mm)])[:, :2]
     extent, out = _extent(fold), []
     for i, (path, start) in enumerate(zip(paths, starts)):
         end = path[-1, :2]
@@ -112,7 +112,7 @@ def rollout_records(method: str, fold: ml.FoldData, roll: dict, half_width_mm: f
     return out
 
 
-def display_panel(method: str, fold: ml.FoldData, roll: dict, nse: float, recs: list[dict]) -> dict:
+def display_panel(method: str, fold: protocol.FoldData, roll: dict, nse: float, recs: list[dict]) -> dict:
     """rollout_panels input with paths clipped to DISPLAY_EXTENTS demo extents (non-finite → NaN)."""
     lim = DISPLAY_EXTENTS * _extent(fold)
 
@@ -130,7 +130,7 @@ def display_panel(method: str, fold: ml.FoldData, roll: dict, nse: float, recs: 
 
 
 def run_method(
-    method: str, folds: list[ml.FoldData], args: argparse.Namespace
+    method: str, folds: list[protocol.FoldData], args: argparse.Namespace
 ) -> tuple[list[dict], list[dict], list[dict]]:
     """(panels, rollout records, fit records) of one method over all folds."""
     run = train(method, folds, args.epochs, args.seed)
@@ -139,7 +139,7 @@ def run_method(
         model, idx = next((m, idx) for m, idx in run.models if i in idx)
         sub = [folds[j] for j in idx]
         half = args.half_width * _extent(fold)
-        roll = ml.perturbed_rollouts(model, sub, idx.index(i), half, args.horizon)
+        roll = protocol.perturbed_rollouts(model, sub, idx.index(i), half, args.horizon)
         recs = rollout_records(method, fold, roll, half)
         panels.append(display_panel(method, fold, roll, run.records[i]["nse"], recs))
         rolls += recs
@@ -186,7 +186,7 @@ def main(argv=None) -> int:
         return 2
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    folds = ml.make_folds(shapes, [args.fold])
+    folds = protocol.make_folds(shapes, [args.fold])
     results = {m: run_method(m, folds, args) for m in METHODS}
     from arm_imitation.paper.plots import rollout_panels
 

@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.paper.m1.baselines import LkisBenchConfig, SocBenchConfig, run_lkis, run_soc
+from arm_imitation.paper.m1.protocol import FoldData
 from arm_imitation.paper.m1.runner import BenchmarkRun, run_skel
-from arm_imitation.paper.m1.skel import FoldData, SkelConfig
+from arm_imitation.paper.m1.skel import SkelConfig
 
 
 @dataclass(frozen=True)

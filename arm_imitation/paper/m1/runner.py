@@ -17,7 +17,8 @@ import torch
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.m1 import M1
-from arm_imitation.paper.m1.skel import FoldData, SkelConfig, build_model, fit_seed, score, train_skel
+from arm_imitation.paper.m1.protocol import FoldData, fit_seed, score
+from arm_imitation.paper.m1.skel import SkelConfig, build_model, train_skel
 from arm_imitation.sweep.runner import RunnerConfig, Task, run
 from arm_imitation.sweep.store import job_key
 
