@@ -227,8 +227,9 @@ TRAIN = {
 @settings(max_examples=20, **FUZZ)
 @given(options=_options(TRAIN))
 def test_train_policy_command_line(tmp_path, options):
-    base = ["--demos", str(tiny_demos()), "--shape", SHAPE, "--n-z", "6", "--max-iters", "3", "--no-progress"]
-    _run_cli(tmp_path, train_main, base + _flat(options) + ["--max-iters", "3"])
+    budget = ["--max-iters", "3", "--round-iters", "2", "--val-every", "2"]  # rounds and validation stay on
+    base = ["--demos", str(tiny_demos()), "--shape", SHAPE, "--n-z", "6", *budget, "--no-progress"]
+    _run_cli(tmp_path, train_main, base + _flat(options) + budget)
 
 
 RECORD = {

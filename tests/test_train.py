@@ -142,7 +142,9 @@ def test_config_file_then_options_and_settings_json_reproduces_the_run(tmp_path,
     """--config (TOML) < options given; the run's settings.json trains the same bytes again."""
     from safetensors.numpy import load_file
 
-    (tmp_path / "run.toml").write_text(f'demo_dir = "{tiny_demos() / SHAPE}"\nn_z = 6\nmax_iters = 9\nlr = 0.5\n')
+    (tmp_path / "run.toml").write_text(
+        f'demo_dir = "{tiny_demos() / SHAPE}"\nn_z = 6\nmax_iters = 9\nround_iters = 3\nlr = 0.5\n'
+    )
     first = tmp_path / "first"
     argv = ["--config", str(tmp_path / "run.toml"), "--lr", "0.003", "--no-progress", "--out", str(first)]
     assert main(argv) == 0

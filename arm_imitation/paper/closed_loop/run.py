@@ -48,7 +48,7 @@ from arm_imitation.sweep.runner import RunnerConfig, Task, run
 from arm_imitation.sweep.store import Store, job_key, run_resumable, write_table
 
 DEFAULT_METHODS = ("m2_coupling", "m2_linear", "bc")
-QUICK = dict(max_iters=25, n_perturbed=3, n_pushes=2)
+QUICK = dict(max_iters=25, round_iters=10, n_perturbed=3, n_pushes=2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-perturbed", type=int, default=d.n_perturbed)
     p.add_argument("--n-pushes", type=int, default=d.n_pushes)
     p.add_argument("--max-iters", type=int, help="train-policy --max-iters (default: its own)")
+    p.add_argument("--round-iters", type=int, help="train-policy --round-iters (default: its own)")
     p.add_argument("--threads", type=int, default=1, help="torch and MuJoCo threads per job")
     p.add_argument(
         "--grid", type=Path, help="grid file (TOML or JSON) with the study's keys; replaces the options above"
@@ -88,6 +89,7 @@ def study_config(args: argparse.Namespace) -> StudyConfig:
     if args.quick:
         args.shapes, args.variants, args.seeds, folds = args.shapes[:1], args.variants[:1], args.seeds[:1], folds[:1]
         args.max_iters = args.max_iters or QUICK["max_iters"]
+        args.round_iters = args.round_iters or QUICK["round_iters"]
         args.n_perturbed, args.n_pushes = (
             min(args.n_perturbed, QUICK["n_perturbed"]),
             min(args.n_pushes, QUICK["n_pushes"]),
@@ -103,6 +105,7 @@ def study_config(args: argparse.Namespace) -> StudyConfig:
         ScenarioConfig(n_perturbed=args.n_perturbed, n_pushes=args.n_pushes),
         args.max_iters,
         args.threads,
+        args.round_iters,
     )
 
 

@@ -78,7 +78,8 @@ def parse_method(spec: str) -> MethodSpec:
 
 @dataclass(frozen=True)
 class StudyConfig:
-    """What to run. max_iters None: train-policy's default; threads: torch and MuJoCo threads."""
+    """What to run. max_iters, round_iters (the first fit's and each aggregation round's Adam
+    iterations) None: train-policy's defaults; threads: torch and MuJoCo threads."""
 
     shapes: tuple[str, ...]
     variants: tuple[str, ...]
@@ -89,6 +90,7 @@ class StudyConfig:
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
     max_iters: int | None = None
     threads: int = 1
+    round_iters: int | None = None
 
     def __post_init__(self) -> None:
         bad = [s for s in self.scenarios if s not in SCENARIOS]
@@ -163,8 +165,8 @@ def train_settings(job: Job, folder: Path, cfg: StudyConfig):
         "out": job.run_dir(folder.parents[2]),
         "progress": False,
     }
-    if cfg.max_iters is not None:
-        fields["max_iters"] = cfg.max_iters
+    budget = {"max_iters": cfg.max_iters, "round_iters": cfg.round_iters}
+    fields.update({k: v for k, v in budget.items() if v is not None})
     return TrainSettings(demo_dir=folder, **{**fields, **dict(job.method.options)})
 
 
@@ -249,7 +251,8 @@ def untimed(value):
 
 def study_from_dict(values: dict) -> StudyConfig:
     """StudyConfig of a grid file's contents: shapes, variants, methods (spec strings), seeds, folds
-    (or "all"), scenarios, n_perturbed, n_pushes, max_iters, threads (ConfigError on anything else)."""
+    (or "all"), scenarios, n_perturbed, n_pushes, max_iters, round_iters, threads (ConfigError on
+    anything else)."""
     known = {
         "shapes",
         "variants",
@@ -260,6 +263,7 @@ def study_from_dict(values: dict) -> StudyConfig:
         "n_perturbed",
         "n_pushes",
         "max_iters",
+        "round_iters",
         "threads",
     }
     unknown = sorted(set(values) - known)
@@ -281,4 +285,5 @@ def study_from_dict(values: dict) -> StudyConfig:
         scenario=scenario,
         max_iters=v.get("max_iters"),
         threads=int(v.get("threads", 1)),
+        round_iters=v.get("round_iters"),
     )
