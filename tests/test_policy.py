@@ -20,6 +20,7 @@ from arm_imitation.learn.deploy import load_policy
 RUNS = {
     "m2_coupling": {},
     "m2_linear": {"alpha": "linear"},
+    "m2_computed_torque": {"alpha_dynamics": "computed_torque"},
     "bc": {"method": "bc"},
     "m2_task_proj": {"state": "task", "decoder": "projection"},
 }

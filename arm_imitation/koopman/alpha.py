@@ -15,6 +15,13 @@ changes the closed loop. The anchor becomes w_eq = σ⁻¹(u_eq), so α(0, 0) = 
 clipped at the limit maps to a finite w), then v = (w − offset(x)) ⊙ exp(−s(x)). Torch and numpy
 evaluate the same functions (:func:`coupling_scale_shift`, :func:`squash`, :func:`unsquash`, with the
 array module ``xp`` = torch or numpy).
+
+Computed-torque α (``dynamics`` set, joint-space state): w is a joint acceleration (normalised by
+a_scale, rad/s²) and u = (M(q) a_scale ⊙ w + c(q, q̇)) / u_scale with the arm's closed-form inverse
+dynamics (:class:`arm_imitation.task.dynamics.RigidArm`, q = q_goal + x_scale[:2] ⊙ x[:2],
+q̇ = x_scale[2:] ⊙ x[2:]); the inverse is the forward dynamics, exact. The plant then sees the
+policy's v as an acceleration command: the lifted model's state rows become a double integrator.
+The anchor is w_eq = M(q_goal)⁻¹ (u_eq − c(q_goal, 0)) / a_scale, so α(0, 0) = u_eq still.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import torch
 from torch import nn
 
 from arm_imitation.errors import ConfigError, DataShapeError
+from arm_imitation.task.dynamics import RigidArm
 
 from .nets import ACTIVATIONS, BatchedMLP, NumpyMLP
 
@@ -39,7 +47,9 @@ class AlphaConfig:
     """kind: "linear" | "coupling"; hidden/activation: the (ŝ, ĥ) MLP; s_max: tanh bound on s (None:
     unbounded); s_mode: "normalized" (s(0) = 0) | "free"; anchored: coupling with u_eq and h(x) − h(0);
     use_u_eq: linear α adds u_eq; u_max: per-input bound (normalised torque units) of the bounded α
-    (None: unbounded); bound_margin: σ⁻¹ clips |u| / u_max to 1 − bound_margin."""
+    (None: unbounded); bound_margin: σ⁻¹ clips |u| / u_max to 1 − bound_margin; dynamics: the
+    computed-torque output {"arm": RigidArm fields, "q_goal" (2,), "x_scale" (4,), "u_scale" (2,),
+    "a_scale" (2,)} (None: u = w), exclusive with u_max."""
 
     kind: str = "coupling"
     hidden: tuple[int, ...] = (20, 20)
@@ -50,9 +60,14 @@ class AlphaConfig:
     use_u_eq: bool = True
     u_max: tuple[float, ...] | None = None
     bound_margin: float = 0.01
+    dynamics: dict | None = None
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
+        if self.dynamics is not None:
+            if self.u_max is not None:
+                raise ConfigError("a computed-torque α (dynamics) cannot also be bounded (u_max)")
+            ComputedTorque(self.dynamics)  # validates
         if self.u_max is not None:
             self.u_max = tuple(float(u) for u in self.u_max)
             if not all(u > 0 and np.isfinite(u) for u in self.u_max):
@@ -82,6 +97,70 @@ def unsquash(u, u_max, margin: float, xp):
         return u
     lim = 1.0 - margin
     return u_max * xp.arctanh(xp.clip(u / u_max, -lim, lim))
+
+
+def _like(values, ref):
+    """``values`` as an array of ``ref``'s kind (torch tensor or numpy array) and dtype."""
+    if isinstance(ref, torch.Tensor):
+        return torch.tensor(values, dtype=ref.dtype)
+    return np.asarray(values, dtype=np.float64)
+
+
+class ComputedTorque:
+    """The computed-torque output of α: u_n = (M(q) a + c(q, q̇)) / u_scale with a = a_scale ⊙ w."""
+
+    def __init__(self, spec: dict):
+        try:
+            self.arm = RigidArm(**spec["arm"])
+            self.q_goal, self.x_scale, self.u_scale, self.a_scale = (
+                tuple(float(v) for v in spec[k]) for k in ("q_goal", "x_scale", "u_scale", "a_scale")
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"α dynamics needs arm, q_goal, x_scale, u_scale, a_scale: {exc}") from None
+        sizes = (len(self.q_goal), len(self.x_scale), len(self.u_scale), len(self.a_scale))
+        scales = (*self.x_scale, *self.u_scale, *self.a_scale)
+        finite = np.all(np.isfinite((*scales, *self.q_goal)))
+        if sizes != (2, 4, 2, 2) or not (finite and min(scales) > 0):
+            raise ConfigError(f"α dynamics: q_goal (2,), x_scale (4,), u_scale (2,), a_scale (2,) > 0, got {spec}")
+
+    def _joints(self, x):
+        q = _like(self.q_goal, x) + x[..., :2] * _like(self.x_scale[:2], x)
+        return q, x[..., 2:] * _like(self.x_scale[2:], x)
+
+    def torque(self, x, w, xp):
+        """u_n (..., 2) from the normalised state x (..., 4) and acceleration command w (..., 2)."""
+        q, qd = self._joints(x)
+        return self.arm.torque(q, qd, w * _like(self.a_scale, w), xp) / _like(self.u_scale, w)
+
+    def command(self, x, u, xp):
+        """w (..., 2) with torque(x, w) = u: the forward dynamics, normalised."""
+        q, qd = self._joints(x)
+        return self.arm.acceleration(q, qd, u * _like(self.u_scale, u), xp) / _like(self.a_scale, u)
+
+
+class OutputStage:
+    """α's last map w -> u: the identity, the bound σ (``u_max``) or the computed torque (``dynamics``)."""
+
+    def __init__(self, config: AlphaConfig):
+        self.u_max, self.margin = config.u_max, config.bound_margin
+        self.dynamics = None if config.dynamics is None else ComputedTorque(config.dynamics)
+
+    def forward(self, x, w, xp):
+        """u (..., n_u) from the state x (..., n_x) and pre-activation w (..., n_u)."""
+        if self.dynamics is not None:
+            return self.dynamics.torque(x, w, xp)
+        return squash(w, None if self.u_max is None else _like(self.u_max, w), xp)
+
+    def anchor(self, u_eq, xp):
+        """w at x = 0 with forward(0, w) = u_eq (..., n_u)."""
+        x0 = None if self.dynamics is None else _like(np.zeros((*u_eq.shape[:-1], 4)), u_eq)
+        return self.inverse(x0, u_eq, xp)
+
+    def inverse(self, x, u, xp):
+        """w with forward(x, w) = u (exact; for the bound, inside its margin)."""
+        if self.dynamics is not None:
+            return self.dynamics.command(x, u, xp)
+        return unsquash(u, None if self.u_max is None else _like(self.u_max, u), self.margin, xp)
 
 
 def coupling_scale_shift(out, out0, w_eq, cfg: AlphaConfig, xp):
@@ -118,7 +197,9 @@ class Alpha(nn.Module):
         super().__init__()
         self.config, self.n_models, self.n_x, self.n_u = config, n_models, n_x, n_u
         self.register_buffer("u_eq", torch.zeros(n_models, n_u, dtype=torch.float64))
-        self.net = None
+        if config.dynamics is not None and (n_x, n_u) != (4, 2):
+            raise ConfigError(f"a computed-torque α needs n_x = 4, n_u = 2 (the arm's joints), got {n_x}, {n_u}")
+        self.net, self.stage = None, OutputStage(config)
         if config.kind == "coupling":
             self.net = BatchedMLP(n_models, [n_x, *config.hidden, 2 * n_u], config.activation, generators=generators)
 
@@ -131,13 +212,10 @@ class Alpha(nn.Module):
             )
         self.u_eq.copy_(u_eq.expand(self.n_models, self.n_u))
 
-    def _u_max(self) -> torch.Tensor | None:
-        u_max = self.config.u_max
-        return None if u_max is None else torch.tensor(u_max, dtype=torch.float64)
-
     def w_eq(self) -> torch.Tensor:
-        """Pre-activation anchor (E, n_u): u_eq, or σ⁻¹(u_eq) for a bounded α."""
-        return unsquash(self.u_eq, self._u_max(), self.config.bound_margin, torch)
+        """Pre-activation anchor (E, n_u): u_eq, σ⁻¹(u_eq) for a bounded α, the holding acceleration
+        for a computed-torque α."""
+        return self.stage.anchor(self.u_eq, torch)
 
     def scale_shift(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(s(x), offset(x)) each (E, ..., n_u) so that u = σ(v ⊙ exp(s) + offset)."""
@@ -151,19 +229,19 @@ class Alpha(nn.Module):
         return coupling_scale_shift(out, out0, _bcast(self.w_eq(), x), cfg, torch)
 
     def forward(self, x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        return self.apply_scale_shift(*self.scale_shift(x), v)
+        return self.apply_scale_shift(x, *self.scale_shift(x), v)
 
     def inverse(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """v = (σ⁻¹(u) − offset(x)) ⊙ exp(−s(x)): exact inverse of forward (inside the bound's margin)."""
-        return self.invert_scale_shift(*self.scale_shift(x), u)
+        return self.invert_scale_shift(x, *self.scale_shift(x), u)
 
-    def apply_scale_shift(self, s: torch.Tensor, off: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    def apply_scale_shift(self, x: torch.Tensor, s: torch.Tensor, off: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """u = σ(v ⊙ exp(s) + off) from a precomputed :meth:`scale_shift` (one network evaluation per loss)."""
-        return squash(v * torch.exp(s) + off, self._u_max(), torch)
+        return self.stage.forward(x, v * torch.exp(s) + off, torch)
 
-    def invert_scale_shift(self, s: torch.Tensor, off: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def invert_scale_shift(self, x: torch.Tensor, s: torch.Tensor, off: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """v = (σ⁻¹(u) − off) ⊙ exp(−s) from a precomputed :meth:`scale_shift`."""
-        return (unsquash(u, self._u_max(), self.config.bound_margin, torch) - off) * torch.exp(-s)
+        return (self.stage.inverse(x, u, torch) - off) * torch.exp(-s)
 
     @torch.no_grad()
     def numpy(self, index: int = 0) -> NumpyAlpha:
@@ -178,8 +256,8 @@ class NumpyAlpha:
 
     def __init__(self, config: AlphaConfig, net: NumpyMLP | None, out0: np.ndarray | None, u_eq: np.ndarray):
         self.config, self.net, self.out0, self.u_eq = config, net, out0, u_eq
-        self.u_max = None if config.u_max is None else np.asarray(config.u_max, dtype=np.float64)
-        self.w_eq = unsquash(u_eq, self.u_max, config.bound_margin, np)
+        self.stage = OutputStage(config)
+        self.w_eq = self.stage.anchor(u_eq, np)
 
     def scale_shift(self, x: np.ndarray) -> tuple[np.ndarray | float, np.ndarray]:
         """(s(x), offset(x)) with u = σ(v ⊙ exp(s) + offset) (s = 0 for the linear α)."""
@@ -188,12 +266,10 @@ class NumpyAlpha:
         return coupling_scale_shift(self.net(x), self.out0, self.w_eq, self.config, np)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        if self.net is None:
-            return squash(v + self.w_eq if self.config.use_u_eq else v, self.u_max, np)
-        s, h = self.scale_shift(x)
-        return squash(v * np.exp(s) + h, self.u_max, np)
+        s, off = self.scale_shift(x)
+        return self.stage.forward(x, v * np.exp(s) + off, np)
 
     def inverse(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """v = (σ⁻¹(u) − offset(x)) ⊙ exp(−s(x))."""
         s, off = self.scale_shift(x)
-        return (unsquash(u, self.u_max, self.config.bound_margin, np) - off) * np.exp(-s)
+        return (self.stage.inverse(x, u, np) - off) * np.exp(-s)

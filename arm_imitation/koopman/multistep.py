@@ -114,12 +114,12 @@ def loss_terms(model, b: dict, losses: StepLosses = StepLosses()) -> dict[str, t
     K = model.matrices()[2]
     Z = model.encode(X)
     s, off = model.alpha.scale_shift(X)
-    V, VL = model.alpha.invert_scale_shift(s, off, b["U"]), model.alpha.invert_scale_shift(s, off, b["U_label"])
+    V, VL = model.alpha.invert_scale_shift(X, s, off, b["U"]), model.alpha.invert_scale_shift(X, s, off, b["U_label"])
     KZ = apply_matrix(K, Z)
     t = _step_terms(model, b, Z, V, losses)
     t["sl_imit"] = _mean(((VL - KZ) ** 2).sum(-1), lab)
     t["re"] = _mean(((X - model.decode(Z)) ** 2).sum(-1), b["mask"])
-    t["u_imit"] = _mean(((b["U_label"] - model.alpha.apply_scale_shift(s, off, KZ)) ** 2).sum(-1), lab)
+    t["u_imit"] = _mean(((b["U_label"] - model.alpha.apply_scale_shift(X, s, off, KZ)) ** 2).sum(-1), lab)
     weights = {
         "se": c.c1,
         "se_ms": c.c1 * losses.c_id_ms,

@@ -31,6 +31,7 @@ AGG_USES = ("both", "ident", "imit")
 AGG_LABELS = ("time", "phase")
 LR_SCHEDULES = ("constant", "cosine")
 GAIN_WHERE = ("all", "rest")
+ALPHA_DYNAMICS = ("none", "computed_torque")
 
 if TYPE_CHECKING:
     from arm_imitation.learn.dataset import DemoData
@@ -95,6 +96,12 @@ class TrainSettings:
     )
     alpha_bound: bool = option(
         False, "M2: bounded α, u = u_max tanh(w / u_max): the policy's torque inside the actuator limits"
+    )
+    alpha_dynamics: str = option(
+        "computed_torque",
+        "M2: α's output read as a joint acceleration a and sent through the arm's inverse dynamics, "
+        "u = M(q) a + c(q, q̇) (closed form from the demo's MJCF; joint-space state), or α's output is the torque",
+        choices=ALPHA_DYNAMICS,
     )
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
@@ -185,6 +192,9 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
+    if s.method == "m2" and s.alpha_dynamics != "none":
+        bad += ["alpha_dynamics none with state task (the inverse dynamics is in joints)"] if s.state != "joint" else []
+        bad += ["alpha_dynamics none with alpha_bound"] if s.alpha_bound else []
     if bad:
         raise ConfigError("need " + ", ".join(bad))
 
@@ -211,7 +221,24 @@ def make_run_config(s: TrainSettings, data: DemoData) -> dict:
     if s.method == "m2" and s.alpha_bound:
         limits = np.asarray(data.plant_facts["torque_limits"], dtype=np.float64)
         config["model"]["alpha"]["u_max"] = (limits / data.norm.u_scale).tolist()
+    if s.method == "m2" and s.alpha_dynamics == "computed_torque":
+        config["model"]["alpha"]["dynamics"] = computed_torque_fields(data)
     return config
+
+
+def computed_torque_fields(data: DemoData) -> dict:
+    """The computed-torque α's spec: the plant's closed-form dynamics, the goal, the scales, and
+    a_scale = u_scale / diag M(q_goal) (rad/s²), so that w = 1 is about one torque unit at the goal."""
+    arm = data.plant.rigid_arm()
+    q_goal = np.asarray(data.plant_facts["q_goal"], dtype=np.float64)
+    m11, _, m22 = arm.mass_matrix(q_goal, np)
+    return {
+        "arm": arm.as_dict(),
+        "q_goal": q_goal.tolist(),
+        "x_scale": np.asarray(data.norm.x_scale, dtype=np.float64).tolist(),
+        "u_scale": np.asarray(data.norm.u_scale, dtype=np.float64).tolist(),
+        "a_scale": (np.asarray(data.norm.u_scale, dtype=np.float64) / np.array([m11, m22])).tolist(),
+    }
 
 
 def _run_config(s: TrainSettings, data: DemoData) -> dict:

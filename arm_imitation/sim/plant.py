@@ -19,6 +19,7 @@ import numpy as np
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.sim.arm import EE_SITE, LINK_BODIES, ArmConfig, build_xml
+from arm_imitation.task.dynamics import RigidArm
 from arm_imitation.task.kinematics import TwoLinkKinematics
 from arm_imitation.task.state import fit_task_map
 
@@ -151,6 +152,10 @@ class Plant:
             ee[i] = data.site_xpos[site, :2]
         return fit_task_map(q, ee)
 
+    def rigid_arm(self) -> RigidArm:
+        """The closed-form dynamics of the compiled nominal model (:func:`rigid_arm`)."""
+        return rigid_arm(self.model)
+
     @property
     def joint_names(self) -> tuple[str, ...]:
         """Names of the model's joints, in qpos order."""
@@ -176,6 +181,36 @@ def _check_kinematics(model: mujoco.MjModel, kin: TwoLinkKinematics) -> None:
                 f"the MJCF's end effector is not planar 2-link kinematics with links "
                 f"{kin.l1}, {kin.l2} m at the origin (q = {q.tolist()})"
             )
+
+
+def rigid_arm(model: mujoco.MjModel) -> RigidArm:
+    """The :class:`~arm_imitation.task.dynamics.RigidArm` of a compiled two-link arm: each link's mass,
+    centre of mass on its axis, inertia normal to the arm plane, joint damping and in-plane gravity.
+    ConfigError for what the closed form does not describe (armature, friction loss, springs, an
+    off-axis centre of mass or joint axes not normal to the plane)."""
+    links = [model.body(name) for name in LINK_BODIES]
+    off_axis = any(abs(b.ipos[1]) > 1e-12 or abs(b.ipos[2]) > 1e-12 for b in links)
+    extras = np.abs(np.concatenate([model.dof_armature, model.dof_frictionloss, model.jnt_stiffness])).max()
+    axes_ok = np.allclose(model.jnt_axis, [[0, 0, 1]] * model.njnt, atol=1e-12)
+    if off_axis or extras > 0 or not axes_ok or model.nv != 2:
+        raise ConfigError(
+            "the closed-form dynamics needs two hinges about z, centres of mass on the link axes and "
+            "no armature, friction loss or joint springs"
+        )
+    inertia = []
+    for b in links:
+        rot = np.empty(9)
+        mujoco.mju_quat2Mat(rot, b.iquat)
+        rot = rot.reshape(3, 3)
+        inertia.append(float((rot @ np.diag(b.inertia) @ rot.T)[2, 2]))
+    return RigidArm(
+        l1=float(model.body(ELBOW_BODY).pos[0]),
+        masses=tuple(float(b.mass[0]) for b in links),
+        com=tuple(float(b.ipos[0]) for b in links),
+        inertia=tuple(inertia),
+        damping=tuple(float(d) for d in model.dof_damping),
+        gravity=tuple(float(g) for g in model.opt.gravity[:2]),
+    )
 
 
 def scaled_model(

@@ -40,6 +40,7 @@ PAPER_RECIPE: dict = {
     "loss_identification": "one_step",
     "cl_mask": "all",
     "alpha_bound": False,
+    "alpha_dynamics": "none",
     "rest_per_demo": 0,
     "rounds": 0,
     "lr_schedule": "constant",

@@ -1,0 +1,137 @@
+"""Closed-form two-link dynamics against MuJoCo, and the computed-torque α built on it."""
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from arm_imitation.errors import ConfigError
+from arm_imitation.koopman.alpha import Alpha, AlphaConfig
+from arm_imitation.koopman.nets import make_generators
+from arm_imitation.sim.arm import ArmConfig
+from arm_imitation.sim.plant import Plant, rigid_arm, scaled_model
+from arm_imitation.task.dynamics import RigidArm
+
+
+def _states(rng, n):
+    q = np.stack([rng.uniform(-2.9, 2.9, n), rng.uniform(0.1, 2.8, n)], -1)  # inside the joint ranges
+    return q, rng.normal(0, 4, (n, 2)), rng.normal(0, 30, (n, 2))
+
+
+@pytest.mark.parametrize("variant", ["vertical", "table"])
+@pytest.mark.parametrize("mass_scale", [0.8, 1.0, 1.2])
+def test_closed_form_matches_mujoco_inverse_dynamics_and_mass_matrix(variant, mass_scale):
+    model = scaled_model(Plant.build(ArmConfig(variant=variant)).model, mass_scale, 1.5)
+    arm, data = rigid_arm(model), mujoco.MjData(model)
+    q, qd, a = _states(np.random.default_rng(1), 50)
+    for i in range(len(q)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = q[i], qd[i], a[i]
+        mujoco.mj_inverse(model, data)
+        full = np.zeros((2, 2))
+        mujoco.mj_fullM(model, data, full)
+        m11, m12, m22 = arm.mass_matrix(q[i], np)
+        np.testing.assert_allclose([[m11, m12], [m12, m22]], full, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(arm.bias(q[i], qd[i], np), data.qfrc_bias - data.qfrc_passive, atol=1e-12)
+        np.testing.assert_allclose(arm.torque(q[i], qd[i], a[i], np), data.qfrc_inverse, rtol=1e-12, atol=1e-12)
+
+
+def test_forward_dynamics_inverts_inverse_dynamics_in_numpy_and_torch():
+    arm = rigid_arm(Plant.build().model)
+    q, qd, a = _states(np.random.default_rng(2), 1000)
+    for scale in (1e-3, 1.0, 1e3):
+        tau = arm.torque(q, qd, a * scale, np)
+        np.testing.assert_allclose(arm.acceleration(q, qd, tau, np), a * scale, rtol=1e-9, atol=1e-9)
+    t = [torch.from_numpy(v) for v in (q, qd, a)]
+    np.testing.assert_allclose(arm.torque(*t, torch).numpy(), arm.torque(q, qd, a, np), rtol=1e-14, atol=1e-13)
+
+
+def test_rigid_arm_rejects_what_the_closed_form_does_not_describe():
+    model = Plant.build().model
+    model.dof_armature[0] = 0.01
+    with pytest.raises(ConfigError, match="armature"):
+        rigid_arm(model)
+    with pytest.raises(ConfigError, match="masses"):
+        RigidArm(l1=0.3, masses=(1.0, -1.0), com=(0.1, 0.1), inertia=(1, 1), damping=(0, 0), gravity=(0, 0))
+
+
+def _ct_alpha(kind: str, E: int = 2) -> Alpha:
+    plant = Plant.build()
+    spec = {
+        "arm": plant.rigid_arm().as_dict(),
+        "q_goal": plant.q_goal.tolist(),
+        "x_scale": [0.5, 0.8, 2.0, 3.0],
+        "u_scale": [4.0, 1.5],
+        "a_scale": [20.0, 30.0],
+    }
+    alpha = Alpha(AlphaConfig(kind=kind, dynamics=spec), E, 4, 2, make_generators(range(E)))
+    alpha.set_u_eq(torch.tensor([0.7, 0.2], dtype=torch.float64))
+    return alpha
+
+
+@pytest.mark.parametrize("kind", ["linear", "coupling"])
+def test_computed_torque_alpha_is_the_arm_inverse_dynamics_with_exact_inverse(kind):
+    alpha = _ct_alpha(kind)
+    g = torch.Generator().manual_seed(3)
+    x, v = (
+        torch.randn(2, 40, 4, generator=g, dtype=torch.float64),
+        torch.randn(2, 40, 2, generator=g, dtype=torch.float64),
+    )
+    with torch.no_grad():
+        u = alpha(x, v)
+    torch.testing.assert_close(alpha.inverse(x, u), v, rtol=1e-11, atol=1e-11)
+    x0 = torch.zeros(2, 1, 4, dtype=torch.float64)
+    torch.testing.assert_close(
+        alpha(x0, torch.zeros(2, 1, 2, dtype=torch.float64))[:, 0], alpha.u_eq, atol=1e-13, rtol=0
+    )
+    fast = alpha.numpy(1)
+    np.testing.assert_allclose(fast(x[1].numpy(), v[1].numpy()), u[1].numpy(), rtol=1e-13, atol=1e-13)
+    spec = alpha.config.dynamics
+    if kind == "linear":  # u = (M(q) a + c(q, q̇)) / u_scale with a = a_scale ⊙ (v + w_eq)
+        arm = RigidArm(**spec["arm"])
+        xs, q_goal = np.asarray(spec["x_scale"]), np.asarray(spec["q_goal"])
+        xp = x[0].numpy() * xs
+        a = (v[0].numpy() + alpha.w_eq()[0].numpy()) * spec["a_scale"]
+        want = arm.torque(q_goal + xp[:, :2], xp[:, 2:], a, np) / spec["u_scale"]
+        np.testing.assert_allclose(u[0].numpy(), want, rtol=1e-12, atol=1e-12)
+
+
+def test_computed_torque_alpha_config_errors():
+    with pytest.raises(ConfigError, match="bounded"):
+        AlphaConfig(dynamics=_ct_alpha("linear").config.dynamics, u_max=(1.0, 1.0))
+    with pytest.raises(ConfigError, match="dynamics"):
+        AlphaConfig(dynamics={"arm": {}})
+
+
+def test_trained_computed_torque_policy_commands_the_acceleration_mujoco_executes():
+    """The deployed policy's torque, applied to the MuJoCo arm, gives exactly the joint acceleration
+    its α commands (normalisation, goal offset and dynamics read from the demo's MJCF)."""
+    from train_fixtures import trained_run
+
+    from arm_imitation.learn.deploy import load_policy
+
+    policy = load_policy(trained_run("m2_computed_torque", alpha_dynamics="computed_torque"))
+    spec = policy.config["model"]["alpha"]["dynamics"]
+    plant = Plant.build(ArmConfig(variant=policy.config["plant"]["variant"]))
+    rng = np.random.default_rng(4)
+    q = policy._q_goal + rng.normal(0, 0.05, (20, 2))
+    qd = rng.normal(0, 0.2, (20, 2))
+    tau = policy.act(q, qd)
+    x_n = policy.state(q, qd) / policy.x_scale
+    a_cmd = policy._fast.alpha.stage.inverse(x_n, tau / policy.u_scale, np) * spec["a_scale"]
+    data = mujoco.MjData(plant.model)
+    for i in range(len(q)):
+        assert np.all(np.abs(tau[i]) < plant.torque_limits)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q[i], qd[i], tau[i]
+        mujoco.mj_forward(plant.model, data)
+        np.testing.assert_allclose(data.qacc, a_cmd[i], rtol=1e-9, atol=1e-9)
+
+
+def test_settings_refuse_computed_torque_with_task_state_or_bound():
+    from arm_imitation.learn.config import TrainSettings
+
+    with pytest.raises(ConfigError, match="alpha_dynamics none with state task"):
+        TrainSettings(demo_dir="d", state="task")
+    with pytest.raises(ConfigError, match="alpha_dynamics none with alpha_bound"):
+        TrainSettings(demo_dir="d", alpha_bound=True)
+    TrainSettings(demo_dir="d", state="task", alpha_dynamics="none")
+    TrainSettings(demo_dir="d", method="bc", state="task")
