@@ -124,3 +124,18 @@ def test_m1_set_A_from_least_squares():
     target = torch.from_numpy(np.stack([_schur("near_one", 5, np.random.default_rng(s)) for s in range(2)]))
     m.set_A(target)
     assert torch.allclose(m.A().detach(), target, atol=1e-11)
+
+
+def test_converse_with_rho_bound_reproduces_triple():
+    rng = np.random.default_rng(4)
+    N, m, gamma = 6, 2, 0.9
+    for _ in range(10):
+        A, B = rng.normal(size=(N, N)) * 0.8, rng.normal(size=(N, m))
+        K = lqr_gain(A, B).numpy()
+        Acl = shrink_to_schur(torch.from_numpy(A + B @ K)[None], 0.95 * gamma)[0].numpy()  # ρ < γ
+        A = Acl - B @ K
+        L, R, Bt, S = converse_stabilizable(A, B, K, rho_bound=gamma)
+        A2, _, K2, Acl2 = stabilizable_triple(L, R, Bt, S, rho_bound=gamma)
+        tol = 1e-9 * max(1.0, np.abs(A).max(), np.abs(K).max())
+        assert np.abs(A2.numpy() - A).max() < tol and np.abs(K2.numpy() - K).max() < tol
+        assert np.abs(Acl2.numpy() - Acl).max() < tol

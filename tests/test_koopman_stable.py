@@ -119,3 +119,14 @@ def test_stabilizable_gradients_finite():
     (A.pow(2).sum() + K.pow(2).sum() * 1e-6 + A_cl.sum()).backward()
     assert all(torch.isfinite(t.grad).all() for t in (L, R, B, S))
     assert np.isfinite(float(A.detach().abs().max()))
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99])
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_rho_bound_is_a_guaranteed_decay_rate(gamma, scale):
+    """ρ(A_CL) < γ for every parameter draw and scale; A + BK = A_CL still holds."""
+    for seed in range(8):
+        L, R, B, S = (t * scale for t in _draw(seed, 6, 2))
+        A, _, K, A_cl = stabilizable_triple(L, R, B, S, rho_bound=gamma)
+        assert (_rho(A_cl) < gamma).all()
+        assert torch.allclose(A + B @ K, A_cl, rtol=0, atol=1e-9 * max(1.0, A.abs().max().item()))

@@ -77,15 +77,16 @@ def converse_stable(A, eps: float = DEFAULT_EPS, *, norm: float = 1.0, Q=None) -
 
 
 def converse_stabilizable(
-    A, B, K, eps: float = DEFAULT_EPS, *, norm: float = 1.0
+    A, B, K, eps: float = DEFAULT_EPS, *, norm: float = 1.0, rho_bound: float = 1.0
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Parameters of Prop. 3 reproducing (A, B) with gain K (A + BK must be Schur).
+    """Parameters of Prop. 3 reproducing (A, B) with gain K (ρ(A + BK) must be < rho_bound).
 
     A (..., N, N), B (..., N, m), K (..., m, N) -> (L, R, B, S) with S = BᵀA, so that
-    stabilizable_triple(L, R, B, S, gain="S") = (A, B, K, A + BK) (pass K itself for gain="K").
+    stabilizable_triple(L, R, B, S, gain="S", rho_bound=rho_bound) = (A, B, K, A + BK) (pass K
+    itself for gain="K").
     """
     A, B, K = _np(A), _np(B), _np(K)
-    L, R = converse_stable(A + B @ K, eps, norm=norm)
+    L, R = converse_stable((A + B @ K) / rho_bound, eps, norm=norm)
     S = np.swapaxes(B, -1, -2) @ A
     return L, R, torch.from_numpy(B.copy()), torch.from_numpy(S)
 

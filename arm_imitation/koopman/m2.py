@@ -34,7 +34,7 @@ class M2Config:
 
     n_u: input dimension m (<= n_z); gain: free parameter "S" (paper) or "K"; alpha: AlphaConfig;
     c1..c4: loss weights (c4 = torque-space imitation); reduction: "sum" (paper) or "mean" (per-trajectory
-    means summed over trajectories, like M1).
+    means summed over trajectories, like M1); rho_bound: γ in (0, 1], ρ(A_CL) < γ by construction.
     """
 
     n_models: int
@@ -56,6 +56,7 @@ class M2Config:
     c3: float = 1.0
     c4: float = 0.0
     reduction: str = "sum"
+    rho_bound: float = 1.0
 
     def __post_init__(self) -> None:
         normalise_fields(self)
@@ -68,6 +69,8 @@ class M2Config:
             raise ConfigError(f"unknown gain parameter {self.gain!r}; valid: {list(GAINS)}")
         if self.reduction not in REDUCTIONS:
             raise ConfigError(f"unknown reduction {self.reduction!r}; valid: {list(REDUCTIONS)}")
+        if not 0 < self.rho_bound <= 1:
+            raise ConfigError(f"rho_bound must be in (0, 1], got {self.rho_bound}")
         if min(self.c1, self.c2, self.c3, self.c4) < 0:
             raise ConfigError(f"loss weights must be >= 0, got c1..c4 = {self.c1}, {self.c2}, {self.c3}, {self.c4}")
 
@@ -100,7 +103,8 @@ class M2(LiftedModel):
 
     def matrices(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(A (E, N, N), B (E, N, m), K (E, m, N), A_CL (E, N, N)) with A + BK = A_CL Schur."""
-        return stabilizable_triple(self.L, self.R, self.B, self.G, self.config.eps, gain=self.config.gain)
+        c = self.config
+        return stabilizable_triple(self.L, self.R, self.B, self.G, c.eps, gain=c.gain, rho_bound=c.rho_bound)
 
     def step(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
         """z_{t+1} = A z + B v: z (E, ..., N), v (E, ..., m); v = None -> closed loop A_CL z."""
@@ -176,8 +180,8 @@ class M2(LiftedModel):
 
     @torch.no_grad()
     def set_matrices(self, A: torch.Tensor, B: torch.Tensor, K: torch.Tensor, *, norm: float = 1.0) -> None:
-        """Overwrite (L, R, B, G) to reproduce A (E, N, N), B (E, N, m), K (E, m, N); A + BK must be Schur."""
-        L, R, Bt, S = converse_stabilizable(A, B, K, self.config.eps, norm=norm)
+        """Overwrite (L, R, B, G) to reproduce A (E, N, N), B (E, N, m), K (E, m, N); ρ(A + BK) < rho_bound."""
+        L, R, Bt, S = converse_stabilizable(A, B, K, self.config.eps, norm=norm, rho_bound=self.config.rho_bound)
         self.L.copy_(L)
         self.R.copy_(R)
         self.B.copy_(Bt)

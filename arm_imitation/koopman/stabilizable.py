@@ -26,7 +26,14 @@ def S_from_gain(A_cl: torch.Tensor, B: torch.Tensor, K: torch.Tensor) -> torch.T
 
 
 def stabilizable_triple(
-    L: torch.Tensor, R: torch.Tensor, B: torch.Tensor, G: torch.Tensor, eps: float = DEFAULT_EPS, *, gain: str = "S"
+    L: torch.Tensor,
+    R: torch.Tensor,
+    B: torch.Tensor,
+    G: torch.Tensor,
+    eps: float = DEFAULT_EPS,
+    *,
+    gain: str = "S",
+    rho_bound: float = 1.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stabilizable (A, B) with its stabilising gain.
 
@@ -35,13 +42,15 @@ def stabilizable_triple(
         B: (..., N, m) input matrix (full column rank).
         G: (..., m, N) free gain parameter: S (gain="S", the paper's) or K itself (gain="K").
         eps: margin of M = L Lᵀ + eps I.
+        rho_bound: γ in (0, 1]; A_CL = γ · stable_matrix(L, R), so ρ(A_CL) < γ (a guaranteed decay
+            rate per step; 1: Prop. 1 as in the paper).
 
     Returns:
-        (A, B, K, A_CL) with A + B K = A_CL and ρ(A_CL) < 1.
+        (A, B, K, A_CL) with A + B K = A_CL and ρ(A_CL) < rho_bound.
     """
     if gain not in ("S", "K"):
         raise ValueError(f"unknown gain parameter {gain!r}; valid: ['S', 'K']")
-    A_cl = stable_matrix(L, R, eps)
+    A_cl = rho_bound * stable_matrix(L, R, eps)
     K = gain_from_S(A_cl, B, G) if gain == "S" else G
     return A_cl - B @ K, B, K, A_cl
 

@@ -103,6 +103,9 @@ class TrainSettings:
         "u = M(q) a + c(q, q̇) (closed form from the demo's MJCF; joint-space state), or α's output is the torque",
         choices=ALPHA_DYNAMICS,
     )
+    rho_bound: float = option(
+        1.0, "M2: A_CL = γ·(Schur matrix), so ρ(A_CL) < γ per control period by construction (1: the paper's)"
+    )
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
     rounds: int = option(
@@ -190,6 +193,7 @@ def _check_counts(s: TrainSettings) -> None:
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
     bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
+    bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
     if s.method == "m2" and s.alpha_dynamics != "none":

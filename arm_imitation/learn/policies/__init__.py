@@ -41,6 +41,7 @@ PAPER_RECIPE: dict = {
     "cl_mask": "all",
     "alpha_bound": False,
     "alpha_dynamics": "none",
+    "rho_bound": 1.0,
     "rest_per_demo": 0,
     "rounds": 0,
     "lr_schedule": "constant",

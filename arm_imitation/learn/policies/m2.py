@@ -49,6 +49,7 @@ def model_fields(settings) -> dict:
         "c3": settings.c3,
         "c4": settings.c4,
         "reduction": "mean",
+        "rho_bound": settings.rho_bound,
     }
 
 
@@ -132,7 +133,7 @@ def init_from_data(model: M2, batch: dict[str, torch.Tensor], rho_max: float = 0
     """Least-squares start for M2's linear part, given its (random) φ and α.
 
     (A, B) from z̃_{t+1} ≈ A z̃_t + B ṽ_t, K from ṽᴸ_t ≈ K z̃_t, then A_CL = A + BK shrunk to
-    ρ ≤ rho_max and A := A_CL − BK, written through the converse parameterisation. A learned
+    ρ ≤ rho_max · rho_bound and A := A_CL − BK, written through the converse parameterisation. A learned
     decoder starts as the exact projection (see init_decoder_as_projection). On a masked batch
     (``learn.batches``) the transitions are its ``ident`` ones and K fits its ``labelled`` samples;
     on a padded batch every valid transition and sample.
@@ -150,7 +151,7 @@ def init_from_data(model: M2, batch: dict[str, torch.Tensor], rho_max: float = 0
     z0, z1, v0 = flat(Z[:, :, :-1], pair), flat(Z[:, :, 1:], pair), flat(V[:, :, :-1], pair)
     A, B = least_squares_AB(z0, v0, z1, ridge)
     K = least_squares_A(flat(Z, labelled), flat(VL, labelled), ridge)  # (E, m, N): vᴸ ≈ K z
-    A_cl = shrink_to_schur(A + B @ K, rho_max)
+    A_cl = shrink_to_schur(A + B @ K, rho_max * model.config.rho_bound)
     model.set_matrices(A_cl - B @ K, B, K)
 
 
