@@ -151,3 +151,25 @@ def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
+
+
+def test_ctrl_c_during_a_c_extension_import_is_reported_as_an_interruption(capsys):
+    """Ctrl-C while a C extension initialises reaches Python as that module's ImportError."""
+    import argparse
+
+    from arm_imitation.cli.common import EXIT_INTERRUPTED, run_command
+
+    def interrupted_import(_args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    def broken_import(_args):
+        raise ImportError("no module named nothing")
+
+    parser = argparse.ArgumentParser(prog="cmd")
+    assert run_command(parser, [], interrupted_import) == EXIT_INTERRUPTED
+    assert "cmd: interrupted" in capsys.readouterr().err
+    with pytest.raises(ImportError, match="no module"):
+        run_command(parser, [], broken_import)

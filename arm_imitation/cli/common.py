@@ -48,5 +48,24 @@ def run_command(
         print(f"{prog}: cannot read/write: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted (every file is written atomically: none is left half-written)", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(prog)
+    except ImportError as exc:  # Ctrl-C inside a C extension's initialisation surfaces as its ImportError
+        if not _caused_by_interrupt(exc):
+            raise
+        return _interrupted(prog)
+
+
+def _interrupted(prog: str) -> int:
+    print(f"{prog}: interrupted (every file is written atomically: none is left half-written)", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
+def _caused_by_interrupt(exc: BaseException | None) -> bool:
+    """True when a KeyboardInterrupt is somewhere in ``exc``'s chain of causes and contexts."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
