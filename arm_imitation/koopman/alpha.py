@@ -99,11 +99,10 @@ def unsquash(u, u_max, margin: float, xp):
     return u_max * xp.arctanh(xp.clip(u / u_max, -lim, lim))
 
 
-def _like(values, ref):
-    """``values`` as an array of ``ref``'s kind (torch tensor or numpy array) and dtype."""
-    if isinstance(ref, torch.Tensor):
-        return torch.tensor(values, dtype=ref.dtype)
-    return np.asarray(values, dtype=np.float64)
+def _like(values: np.ndarray, ref):
+    """The float64 array ``values`` as ``ref``'s kind: a torch tensor of its dtype (no copy for
+    float64), or the array itself."""
+    return torch.as_tensor(values, dtype=ref.dtype) if isinstance(ref, torch.Tensor) else values
 
 
 class ComputedTorque:
@@ -113,14 +112,15 @@ class ComputedTorque:
         try:
             self.arm = RigidArm(**spec["arm"])
             self.q_goal, self.x_scale, self.u_scale, self.a_scale = (
-                tuple(float(v) for v in spec[k]) for k in ("q_goal", "x_scale", "u_scale", "a_scale")
+                np.array([float(v) for v in spec[k]]) for k in ("q_goal", "x_scale", "u_scale", "a_scale")
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"α dynamics needs arm, q_goal, x_scale, u_scale, a_scale: {exc}") from None
         sizes = (len(self.q_goal), len(self.x_scale), len(self.u_scale), len(self.a_scale))
-        scales = (*self.x_scale, *self.u_scale, *self.a_scale)
-        finite = np.all(np.isfinite((*scales, *self.q_goal)))
-        if sizes != (2, 4, 2, 2) or not (finite and min(scales) > 0):
+        if sizes != (2, 4, 2, 2):
+            raise ConfigError(f"α dynamics: q_goal (2,), x_scale (4,), u_scale (2,), a_scale (2,) > 0, got {spec}")
+        scales = np.concatenate([self.x_scale, self.u_scale, self.a_scale])
+        if not (np.all(np.isfinite(scales)) and np.all(np.isfinite(self.q_goal)) and scales.min() > 0):
             raise ConfigError(f"α dynamics: q_goal (2,), x_scale (4,), u_scale (2,), a_scale (2,) > 0, got {spec}")
 
     def _joints(self, x):
@@ -142,7 +142,8 @@ class OutputStage:
     """α's last map w -> u: the identity, the bound σ (``u_max``) or the computed torque (``dynamics``)."""
 
     def __init__(self, config: AlphaConfig):
-        self.u_max, self.margin = config.u_max, config.bound_margin
+        self.u_max = None if config.u_max is None else np.asarray(config.u_max, dtype=np.float64)
+        self.margin = config.bound_margin
         self.dynamics = None if config.dynamics is None else ComputedTorque(config.dynamics)
 
     def forward(self, x, w, xp):

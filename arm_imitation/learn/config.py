@@ -239,9 +239,8 @@ def computed_torque_fields(data: DemoData) -> dict:
     return {
         "arm": arm.as_dict(),
         "q_goal": q_goal.tolist(),
-        "x_scale": np.asarray(data.norm.x_scale, dtype=np.float64).tolist(),
-        "u_scale": np.asarray(data.norm.u_scale, dtype=np.float64).tolist(),
-        "a_scale": (np.asarray(data.norm.u_scale, dtype=np.float64) / np.array([m11, m22])).tolist(),
+        **data.norm.to_dict(),
+        "a_scale": (data.norm.u_scale / np.array([m11, m22])).tolist(),
     }
 
 
