@@ -45,6 +45,29 @@ def test_forward_dynamics_inverts_inverse_dynamics_in_numpy_and_torch():
     np.testing.assert_allclose(arm.torque(*t, torch).numpy(), arm.torque(q, qd, a, np), rtol=1e-14, atol=1e-13)
 
 
+@pytest.mark.parametrize("variant", ["vertical", "table"])
+def test_one_control_period_of_the_closed_form_follows_mujoco(variant):
+    plant = Plant.build(ArmConfig(variant=variant))
+    arm, data, rng = plant.rigid_arm(), mujoco.MjData(plant.model), np.random.default_rng(3)
+    q, qd = np.stack([rng.uniform(-2.0, 2.0, 40), rng.uniform(0.4, 2.4, 40)], -1), rng.normal(0, 1, (40, 2))
+    tau = rng.uniform(-0.5, 0.5, (40, 2)) * plant.torque_limits
+    rel = {}
+    for n in (5, 25):
+        q1, qd1 = arm.step(
+            torch.from_numpy(q), torch.from_numpy(qd), torch.from_numpy(tau), plant.control_period, n, torch
+        )
+        err = []
+        for i in range(len(q)):
+            mujoco.mj_resetData(plant.model, data)
+            data.qpos[:], data.qvel[:], data.qfrc_applied[:] = q[i], qd[i], tau[i]
+            for _ in range(plant.substeps):
+                mujoco.mj_step(plant.model, data)
+            x1, x0 = np.r_[data.qpos, data.qvel], np.r_[q[i], qd[i]]
+            err.append(np.linalg.norm(np.r_[q1[i].numpy(), qd1[i].numpy()] - x1) / np.linalg.norm(x1 - x0))
+        rel[n] = np.median(err)
+    assert rel[25] < 0.01 and rel[5] < 0.03 and rel[25] < rel[5]  # semi-implicit Euler vs implicitfast
+
+
 def test_rigid_arm_rejects_what_the_closed_form_does_not_describe():
     model = Plant.build().model
     model.dof_armature[0] = 0.01
@@ -135,3 +158,22 @@ def test_settings_refuse_computed_torque_with_task_state_or_bound():
         TrainSettings(demo_dir="d", alpha_bound=True)
     TrainSettings(demo_dir="d", state="task", alpha_dynamics="none")
     TrainSettings(demo_dir="d", method="bc", state="task")
+    for bad in ({"method": "bc"}, {"state": "task", "alpha_dynamics": "none"}):
+        with pytest.raises(ConfigError, match="c_plant"):
+            TrainSettings(demo_dir="d", c_plant=1.0, **bad)
+
+
+def test_plant_step_works_in_normalised_units_and_clips_to_the_actuator_limits():
+    from arm_imitation.learn.plant_loss import PlantStep
+
+    plant = Plant.build()
+    q_goal, xs, us = np.array([0.3, 1.2]), np.array([2.0, 3.0, 5.0, 7.0]), np.array([4.0, 1.5])
+    step = PlantStep(plant.rigid_arm(), q_goal, xs, us, plant.torque_limits, plant.control_period)
+    rng = np.random.default_rng(4)
+    x_n, u_n = torch.from_numpy(rng.normal(0, 0.2, (30, 4))), torch.from_numpy(rng.normal(0, 3, (30, 2)))
+    tau = np.clip(u_n.numpy() * us, -plant.torque_limits, plant.torque_limits)
+    x = x_n.numpy() * xs
+    q1, qd1 = plant.rigid_arm().step(x[:, :2] + q_goal, x[:, 2:], tau, plant.control_period, 5, np)
+    want = np.concatenate([q1 - q_goal, qd1], -1) / xs
+    np.testing.assert_allclose(step(x_n, u_n).numpy(), want, rtol=1e-12, atol=1e-12)
+    assert np.any(np.abs(u_n.numpy() * us) > plant.torque_limits)  # some torques were clipped

@@ -133,6 +133,12 @@ class TrainSettings:
     round_lr_ratio: float = option(0.05, "cosine schedule: the step size at the start of rounds >= 1, relative to lr")
     c_gain: float = option(0.0, "weight of the feedback-gain term |(J_π − J_expert) P⊥|² (0: none)")
     gain_samples: int = option(512, "recorded samples with feedback-gain labels")
+    c_plant: float = option(
+        0.0,
+        "M2: weight of the plant closed-loop term |φ(f(x, π(x))) − A_CL φ(x)|², f the arm's closed-form "
+        "dynamics over one control period (0: none)",
+    )
+    plant_samples: int = option(256, "states of the training batch at which the plant closed-loop term is taken")
     gain_where: str = option(
         "all", "gain labels on every recorded sample, or only where the reference is at rest", choices=GAIN_WHERE
     )
@@ -142,14 +148,15 @@ class TrainSettings:
         "(-1: the highest demo below the held-out one; 'none': no validation)",
         metavar="K",
     )
+    val_pushes: int = option(0, "pushes (5 N x 0.1 s, as evaluated) per validation check, besides 4 perturbed starts")
     val_every: int = option(100, "iterations between two validation checks")
     val_patience: int = option(100, "validation checks without improvement before a round stops")
 
     def __post_init__(self) -> None:
         check_choices(self)
-        c = (self.c1, self.c2, self.c3, self.c4, self.c_cl_ms, self.c_id_ms, self.c_gain)
+        c = (self.c1, self.c2, self.c3, self.c4, self.c_cl_ms, self.c_id_ms, self.c_gain, self.c_plant)
         if min(c) < 0:
-            raise ConfigError(f"loss weights c1..c4, c_cl_ms, c_id_ms, c_gain must be >= 0, got {c}")
+            raise ConfigError(f"loss weights c1..c4, c_cl_ms, c_id_ms, c_gain, c_plant must be >= 0, got {c}")
         if self.s_max is not None and not self.s_max > 0:
             raise ConfigError(f"s_max must be > 0 (or None for an unbounded s), got {self.s_max}")
         if self.n_z < 4 or self.threads < 1:
@@ -187,8 +194,9 @@ EXTENDED_FIELDS = tuple(_FIELDS[_FIELDS.index("stop_after") + 1 :])
 def _check_counts(s: TrainSettings) -> None:
     """ConfigError naming every closed-loop imitation option outside its range."""
     at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
-    at_least_one += ("agg_recovery_every", "gain_samples", "val_every", "val_patience")
+    at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "val_every", "val_patience")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
+    at_least_zero += ("val_pushes",)
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
@@ -196,6 +204,8 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
+    if s.c_plant > 0 and (s.method != "m2" or s.state != "joint"):
+        bad += ["method m2 with state joint for c_plant > 0 (the closed-form arm is in joints)"]
     if s.method == "m2" and s.alpha_dynamics != "none":
         bad += ["alpha_dynamics none with state task (the inverse dynamics is in joints)"] if s.state != "joint" else []
         bad += ["alpha_dynamics none with alpha_bound"] if s.alpha_bound else []

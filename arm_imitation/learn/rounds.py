@@ -1,5 +1,5 @@
 """Training with the closed-loop imitation options: masked and multi-step losses, rest episodes,
-validation selection, feedback-gain labels and on-policy aggregation rounds.
+validation selection, feedback-gain labels, the plant closed-loop term and on-policy aggregation rounds.
 
 ``learn.training.train`` runs this when :meth:`TrainSettings.extended` (any such option off the
 paper's value, as with the defaults; with ``policies.PAPER_RECIPE`` it runs the paper's one loop
@@ -117,6 +117,7 @@ class RoundsTrainer:
         self.gains = self._gain_targets()
         self.log: list[dict] = []
         self.batch = self._batch()
+        self.plant_step = self._plant_step()
         self.setup_s = time.perf_counter() - t0
 
     def _sides(self):
@@ -146,11 +147,12 @@ class RoundsTrainer:
             return None
         from arm_imitation.data.writer import read_demo
         from arm_imitation.eval.scenarios import demo_case
-        from arm_imitation.learn.validation import Validator
+        from arm_imitation.learn.validation import ValidationConfig, Validator
 
         recs = {k: read_demo(Path(self.s.demo_dir) / f"demo_{k}.mcap") for k in val}
         cases = [demo_case(k, r.q, r.qd, self.plant) for k, r in recs.items()]
-        return Selection(Validator(self.plant, cases), self.config, self.model, self.s.val_patience)
+        validator = Validator(self.plant, cases, ValidationConfig(n_pushes=self.s.val_pushes))
+        return Selection(validator, self.config, self.model, self.s.val_patience)
 
     def _gain_targets(self) -> dict | None:
         if self.s.c_gain <= 0:
@@ -164,6 +166,11 @@ class RoundsTrainer:
         )
         E = self.config["model"]["n_models"]
         return {k: torch.from_numpy(v).expand(E, *v.shape) for k, v in gt.items()}
+
+    def _plant_step(self):
+        from arm_imitation.learn.plant_loss import PlantStep
+
+        return PlantStep.of(self.plant, self.data.norm, self.data.plant_facts["q_goal"]) if self.s.c_plant > 0 else None
 
     def _batch(self) -> dict:
         s = self.s
@@ -183,17 +190,27 @@ class RoundsTrainer:
         s, kind, model = self.s, self.kind, self.model
         losses = StepLosses(s.loss_closed_loop, s.loss_identification, s.c_cl_ms, s.c_id_ms) if self.m2 else None
         base = kind.loss_fn(model, self.batch, losses)
-        if self.gains is None:
-            return base
-        from arm_imitation.learn.gain_labels import gain_loss
+        extra = {}
+        if self.gains is not None:
+            from arm_imitation.learn.gain_labels import gain_loss
 
-        def with_gain() -> dict:
+            extra["gain"] = (s.c_gain, lambda: gain_loss(lambda x: kind.policy_torque(model, x), self.gains))
+        if self.plant_step is not None:
+            from arm_imitation.learn.plant_loss import plant_loss, tube_states
+
+            X = tube_states(self.batch, s.plant_samples, s.seed)
+            extra["plant"] = (s.c_plant, lambda: plant_loss(model, self.plant_step, X))
+        if not extra:
+            return base
+
+        def with_extra() -> dict:
             terms = base()
-            terms["gain"] = gain_loss(lambda x: kind.policy_torque(model, x), self.gains)
-            terms["total"] = terms["total"] + s.c_gain * terms["gain"]
+            for name, (weight, term) in extra.items():
+                terms[name] = term()
+                terms["total"] = terms["total"] + weight * terms[name]
             return terms
 
-        return with_gain
+        return with_extra
 
     def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:
         """The settings' loop config for round r (iterations begin..end−1), with its schedule and the check."""

@@ -3,8 +3,8 @@
 The validation demos are recorded demos that are neither trained on nor scored by the evaluation
 (``--val-demo K``; -1: the highest demo below the held-out test demo, e.g. demo 5 when demo 6 is
 held out). Each check rolls the current policy out on the MuJoCo arm from the validation demo's
-first state and from ``n_perturbed`` perturbed starts (a seed disjoint from the evaluation's) and
-scores
+first state, from ``n_perturbed`` perturbed starts and with ``n_pushes`` pushes (the evaluation's
+distributions, a seed disjoint from the evaluation's) and scores
 
     score = min(nse_task(nominal), cap) + miss_penalty · (fraction of these rollouts not converged)
 
@@ -44,10 +44,11 @@ def resolve_validation(val_demo: int | None, present: list[int], test: tuple[int
 
 @dataclass(frozen=True)
 class ValidationConfig:
-    """n_perturbed starts (m disc of the evaluation's radius), extra_time s, cap on the NSE,
-    miss_penalty per unconverged fraction, seed of the starts."""
+    """n_perturbed starts (m disc of the evaluation's radius), n_pushes pushes, extra_time s, cap on
+    the NSE, miss_penalty per unconverged fraction, seed of the starts and pushes."""
 
     n_perturbed: int = 4
+    n_pushes: int = 0
     extra_time: float = 1.5
     cap: float = 10.0
     miss_penalty: float = 1.0
@@ -60,9 +61,10 @@ class Validator:
     def __init__(self, plant, cases: list[DemoCase], cfg: ValidationConfig = ValidationConfig()) -> None:
         self.plant, self.cases, self.cfg = plant, cases, cfg
         self.scenario = ScenarioConfig(
-            n_perturbed=cfg.n_perturbed, n_pushes=0, mismatch=(), extra_time=cfg.extra_time, seed=cfg.seed
+            n_perturbed=cfg.n_perturbed, n_pushes=cfg.n_pushes, mismatch=(), extra_time=cfg.extra_time, seed=cfg.seed
         )
-        self.scenarios = ("nominal", "perturbed") if cfg.n_perturbed else ("nominal",)
+        on = (("perturbed", cfg.n_perturbed), ("pushes", cfg.n_pushes))
+        self.scenarios = ("nominal", *(name for name, n in on if n))
         self.criteria = Criteria()
 
     def _rollouts(self, policy, case: DemoCase) -> tuple[list[float], list[bool]]:
@@ -80,11 +82,12 @@ class Validator:
         return nses, conv
 
     def score(self, policy) -> dict:
-        """{"score", "nse_task" (median nominal), "converged_frac"} of ``policy`` (a TorquePolicy with ``state``)."""
+        """{"score", "nse_task" (median nominal), "converged_frac", "n_rollouts"} of ``policy`` (a
+        TorquePolicy with ``state``)."""
         nses, conv = [], []
         for case in self.cases:
             n, c = self._rollouts(policy, case)
             nses, conv = nses + n, conv + c
         nse_nom, miss = float(np.median(nses)), 1.0 - float(np.mean(conv))
         score = min(nse_nom, self.cfg.cap) + self.cfg.miss_penalty * miss
-        return {"score": score, "nse_task": nse_nom, "converged_frac": 1.0 - miss}
+        return {"score": score, "nse_task": nse_nom, "converged_frac": 1.0 - miss, "n_rollouts": len(conv)}

@@ -90,3 +90,12 @@ class RigidArm:
         r = tau - self.bias(q, qd, xp)
         det = m11 * m22 - m12 * m12
         return xp.stack([(m22 * r[..., 0] - m12 * r[..., 1]) / det, (m11 * r[..., 1] - m12 * r[..., 0]) / det], -1)
+
+    def step(self, q, qd, tau, period: float, substeps: int, xp):
+        """State after ``period`` s under the constant torque ``tau``: ``substeps`` semi-implicit Euler
+        steps (q̇ += h q̈, then q += h q̇, h = period / substeps). (q⁺, q̇⁺), each (..., 2)."""
+        h = period / substeps
+        for _ in range(substeps):
+            qd = qd + h * self.acceleration(q, qd, tau, xp)
+            q = q + h * qd
+        return q, qd

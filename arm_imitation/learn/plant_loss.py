@@ -1,0 +1,72 @@
+"""Plant closed-loop consistency (M2, joint state): the arm's next state under the policy, lifted,
+against the model's closed loop, on states where the policy goes.
+
+    J_plant = mean_i |φ(f(x_i, π(x_i))) − A_CL φ(x_i)|²      (normalised units)
+
+f is one control period of the arm's closed-form rigid-body dynamics
+(:meth:`arm_imitation.task.dynamics.RigidArm.step`, semi-implicit Euler) under the policy's torque
+π(x) = α(x, K φ(x)) clipped to the actuator limits, so the term is differentiable in every parameter
+of φ, α and (A_CL, K). The x_i are a fixed seeded subset of the batch's valid states: the recorded
+episodes, and the on-policy and rest episodes once they join. The paper's terms ask A_CL to follow
+the demonstrations and (A, B) to explain recorded transitions; this one asks that A_CL be what the
+arm does under the policy, the one-step statement that the plant section of the certificate checks
+on the MuJoCo arm (:mod:`arm_imitation.eval.plant_certificate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from arm_imitation.koopman.rollout import apply_matrix
+from arm_imitation.task.dynamics import RigidArm
+
+
+@dataclass(frozen=True)
+class PlantStep:
+    """One control period of the arm in normalised joint-state units.
+
+    arm: the nominal arm's dynamics; q_goal (2,) rad; x_scale (4,), u_scale (2,) as the Normalizer;
+    limits (2,) N·m actuator limits; period s; substeps Euler steps per period.
+    """
+
+    arm: RigidArm
+    q_goal: np.ndarray
+    x_scale: np.ndarray
+    u_scale: np.ndarray
+    limits: np.ndarray
+    period: float
+    substeps: int = 5
+
+    @classmethod
+    def of(cls, plant, norm, q_goal) -> PlantStep:
+        """The step of a :class:`~arm_imitation.sim.plant.Plant` with a Normalizer's scales."""
+        q_goal = np.asarray(q_goal, dtype=np.float64)
+        return cls(plant.rigid_arm(), q_goal, norm.x_scale, norm.u_scale, plant.torque_limits, plant.control_period)
+
+    def __call__(self, x_n: torch.Tensor, u_n: torch.Tensor) -> torch.Tensor:
+        """x⁺_n (..., 4) after one period from x_n (..., 4) under the normalised torque u_n (..., 2)."""
+        as_t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
+        xs, us, lim = as_t(self.x_scale), as_t(self.u_scale), as_t(self.limits)
+        x = x_n * xs
+        tau = torch.maximum(torch.minimum(u_n * us, lim), -lim)
+        q, qd = self.arm.step(x[..., :2] + as_t(self.q_goal), x[..., 2:], tau, self.period, self.substeps, torch)
+        return torch.cat([q - as_t(self.q_goal), qd], -1) / xs
+
+
+def tube_states(batch: dict, n: int, seed: int) -> torch.Tensor:
+    """A seeded subset of at most ``n`` valid states of a masked batch (E, 1, T, n_x) -> (E, n', n_x)."""
+    mask = batch["mask"][0, 0].numpy()
+    valid = np.flatnonzero(mask)
+    pick = np.sort(np.random.default_rng([seed, 53]).choice(valid, size=min(n, valid.size), replace=False))
+    return batch["X"][:, 0, torch.from_numpy(pick)]
+
+
+def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
+    """(E,) J_plant of the module docstring at the states X (E, P, 4)."""
+    A_cl = model.matrices()[3]
+    X_next = step(X, model.policy(X))
+    err = model.encode(X_next) - apply_matrix(A_cl, model.encode(X))
+    return (err**2).sum(-1).mean(-1)
