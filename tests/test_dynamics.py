@@ -177,3 +177,18 @@ def test_plant_step_works_in_normalised_units_and_clips_to_the_actuator_limits()
     want = np.concatenate([q1 - q_goal, qd1], -1) / xs
     np.testing.assert_allclose(step(x_n, u_n).numpy(), want, rtol=1e-12, atol=1e-12)
     assert np.any(np.abs(u_n.numpy() * us) > plant.torque_limits)  # some torques were clipped
+
+
+def test_tube_states_are_a_seeded_subset_of_the_valid_states_optionally_jittered():
+    from arm_imitation.learn.plant_loss import tube_states
+
+    T = 500
+    mask = torch.zeros(1, 1, T, dtype=torch.bool)
+    mask[..., ::2] = True  # odd samples are separators
+    X = torch.arange(T, dtype=torch.float64)[None, None, :, None].repeat(1, 1, 1, 4)
+    batch = {"mask": mask, "X": X}
+    a, b = tube_states(batch, 100, seed=3), tube_states(batch, 100, seed=3)
+    assert a.shape == (1, 100, 4) and torch.equal(a, b) and bool((a[..., 0] % 2 == 0).all())
+    assert torch.equal(tube_states(batch, 10_000, seed=3)[0, :, 0], X[0, 0, ::2, 0])  # at most every valid one
+    j = tube_states(batch, 100, seed=3, jitter=0.5)
+    assert abs(float((j - a).std()) - 0.5) < 0.1 and torch.equal(j, tube_states(batch, 100, seed=3, jitter=0.5))

@@ -133,15 +133,16 @@ class TrainSettings:
     round_lr_ratio: float = option(0.05, "cosine schedule: the step size at the start of rounds >= 1, relative to lr")
     c_gain: float = option(0.0, "weight of the feedback-gain term |(J_π − J_expert) P⊥|² (0: none)")
     gain_samples: int = option(512, "recorded samples with feedback-gain labels")
+    gain_where: str = option(
+        "all", "gain labels on every recorded sample, or only where the reference is at rest", choices=GAIN_WHERE
+    )
     c_plant: float = option(
         0.0,
         "M2: weight of the plant closed-loop term |φ(f(x, π(x))) − A_CL φ(x)|², f the arm's closed-form "
         "dynamics over one control period (0: none)",
     )
     plant_samples: int = option(256, "states of the training batch at which the plant closed-loop term is taken")
-    gain_where: str = option(
-        "all", "gain labels on every recorded sample, or only where the reference is at rest", choices=GAIN_WHERE
-    )
+    plant_jitter: float = option(0.0, "std of the noise moving the plant term's states (normalised units; 0: none)")
     val_demo: int | None = option(
         -1,
         "validation demo for early stopping and best-checkpoint selection, neither trained on nor scored "
@@ -201,6 +202,7 @@ def _check_counts(s: TrainSettings) -> None:
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
     bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
+    bad += ["plant_jitter >= 0"] if not s.plant_jitter >= 0 else []
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []

@@ -6,11 +6,11 @@ against the model's closed loop, on states where the policy goes.
 f is one control period of the arm's closed-form rigid-body dynamics
 (:meth:`arm_imitation.task.dynamics.RigidArm.step`, semi-implicit Euler) under the policy's torque
 π(x) = α(x, K φ(x)) clipped to the actuator limits, so the term is differentiable in every parameter
-of φ, α and (A_CL, K). The x_i are a fixed seeded subset of the batch's valid states: the recorded
-episodes, and the on-policy and rest episodes once they join. The paper's terms ask A_CL to follow
-the demonstrations and (A, B) to explain recorded transitions; this one asks that A_CL be what the
-arm does under the policy, the one-step statement that the plant section of the certificate checks
-on the MuJoCo arm (:mod:`arm_imitation.eval.plant_certificate`).
+of φ, α and (A_CL, K). The x_i are a fixed seeded subset of the batch's valid states (the recorded
+episodes, and the on-policy and rest episodes once they join), optionally jittered. The paper's
+terms ask A_CL to follow the demonstrations and (A, B) to explain recorded transitions; this one
+asks that A_CL be what the arm does under the policy, the one-step statement that the plant section
+of the certificate checks on the MuJoCo arm (:mod:`arm_imitation.eval.plant_certificate`).
 """
 
 from __future__ import annotations
@@ -56,12 +56,17 @@ class PlantStep:
         return torch.cat([q - as_t(self.q_goal), qd], -1) / xs
 
 
-def tube_states(batch: dict, n: int, seed: int) -> torch.Tensor:
-    """A seeded subset of at most ``n`` valid states of a masked batch (E, 1, T, n_x) -> (E, n', n_x)."""
+def tube_states(batch: dict, n: int, seed: int, jitter: float = 0.0) -> torch.Tensor:
+    """A seeded subset of at most ``n`` valid states of a masked batch (E, 1, T, n_x) -> (E, n', n_x),
+    each moved by Gaussian noise of standard deviation ``jitter`` (normalised units; 0: as recorded)."""
     mask = batch["mask"][0, 0].numpy()
     valid = np.flatnonzero(mask)
-    pick = np.sort(np.random.default_rng([seed, 53]).choice(valid, size=min(n, valid.size), replace=False))
-    return batch["X"][:, 0, torch.from_numpy(pick)]
+    rng = np.random.default_rng([seed, 53])
+    pick = np.sort(rng.choice(valid, size=min(n, valid.size), replace=False))
+    X = batch["X"][:, 0, torch.from_numpy(pick)]
+    if jitter > 0:
+        X = X + jitter * torch.from_numpy(rng.standard_normal(tuple(X.shape[1:])))
+    return X
 
 
 def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:

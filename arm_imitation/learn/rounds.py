@@ -198,7 +198,7 @@ class RoundsTrainer:
         if self.plant_step is not None:
             from arm_imitation.learn.plant_loss import plant_loss, tube_states
 
-            X = tube_states(self.batch, s.plant_samples, s.seed)
+            X = tube_states(self.batch, s.plant_samples, s.seed, s.plant_jitter)
             extra["plant"] = (s.c_plant, lambda: plant_loss(model, self.plant_step, X))
         if not extra:
             return base
