@@ -71,7 +71,8 @@ def tube_states(batch: dict, n: int, seed: int, jitter: float = 0.0) -> torch.Te
 
 def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
     """(E,) J_plant of the module docstring at the states X (E, P, 4)."""
-    A_cl = model.matrices()[3]
-    X_next = step(X, model.policy(X))
-    err = model.encode(X_next) - apply_matrix(A_cl, model.encode(X))
+    _, _, K, A_cl = model.matrices()
+    Z = model.encode(X)  # φ(x) once, for the policy u = α(x, K φ(x)) and for A_CL φ(x)
+    X_next = step(X, model.alpha(X, apply_matrix(K, Z)))
+    err = model.encode(X_next) - apply_matrix(A_cl, Z)
     return (err**2).sum(-1).mean(-1)
