@@ -86,7 +86,8 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     for name in ("results.json", "table.md", "fig4c_closed_loop_nse.png", "fig5_trajectories.png"):
         assert (out / name).stat().st_size > 0, name
     res = json.loads((out / "results.json").read_text())
-    assert res["meta"]["complete"] and len(res["records"]) == 2
+    methods = [r["method"] for r in res["records"]]
+    assert res["meta"]["complete"] and methods == ["m2_coupling", "m2_coupling+handover", "bc"]
     for rec in res["records"]:
         assert {"shape", "variant", "method", "seed", "fold", "train_s", "scenarios", "plant_check"} <= set(rec)
         assert set(rec["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
@@ -99,6 +100,9 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     table = (out / "table.md").read_text()
     assert "| Angle | vertical | bc |" in table and "all/m2_coupling" in table
     assert res["paired_vs_bc"]["m2_coupling"]["n"] == 1 and "Paired against BC" in table
+    handover = res["records"][1]["scenarios"]
+    assert all(0 <= s["handovers"] <= s["n"] for s in handover.values()) and "handed over" in table
+    assert res["paired_vs_bc"]["m2_coupling+handover"]["n"] == 1
     # a second invocation (in-process) reuses every cached job (no retraining): records are identical
     tool = _tool()
     assert (

@@ -43,8 +43,9 @@ def test_runs_that_share_a_label_are_not_pooled(tmp_path):
     shutil.copytree(m2_run(), other)  # a second run with the same method tag and seed
     assert rollout_main([str(m2_run()), str(other), *NOMINAL, "--out", str(tmp_path / "eval")]) == 0
     metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
-    assert metrics["policies"] == ["m2-coupling_s0", "m2-coupling_s0_2"]
-    assert [a["n"] for a in metrics["aggregate"]["nominal"].values()] == [1, 1]
+    names = ["m2-coupling_s0", "m2-coupling_s0+handover", "m2-coupling_s0_2", "m2-coupling_s0_2+handover"]
+    assert metrics["policies"] == names
+    assert [a["n"] for a in metrics["aggregate"]["nominal"].values()] == [1, 1, 1, 1]
 
 
 def _port_free(port: int) -> bool:

@@ -58,16 +58,19 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "m2-coupling" in proc.stdout and "bc" in proc.stdout and "rerun " in proc.stdout
     rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.startswith(("m2-", "bc ", "expert "))}
-    assert {"m2-coupling", "bc", "expert"} <= set(rows) and "model nse (plant)" in proc.stdout  # expert row, model NSE
+    assert {"m2-coupling", "m2-coupling+handover", "bc", "expert"} <= set(rows) and "model nse (plant)" in proc.stdout
+    assert "m2-coupling+handover: rollouts handed to the goal regulator: nominal " in proc.stdout
     assert "plant cert" in proc.stdout and rows["m2-coupling"].split("|")[-1].strip() != "-"
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
     counts = {"nominal": 1, "perturbed": 2, "pushes": 2, "mismatch": 4}
     for scen, recs in metrics["scenarios"].items():
-        assert len(recs) == 2 * counts[scen]  # two runs, one held-out demo each
+        assert len(recs) == 3 * counts[scen]  # two runs, one held-out demo each; M2 also under the handover
         for rec in recs:
             assert REQUIRED <= set(rec), REQUIRED - set(rec)
-        for label in ("m2-coupling", "bc"):
+        handed = [r["handover_step"] >= 0 for r in recs if r["label"] == "m2-coupling+handover"]
+        assert metrics["aggregate"][scen]["m2-coupling+handover"]["handovers"] == sum(handed)
+        for label in ("m2-coupling", "m2-coupling+handover", "bc"):
             agg = metrics["aggregate"][scen][label]
             assert agg["n"] == counts[scen]
             assert agg["converged"] == sum(r["converged"] for r in recs if r["label"] == label)
@@ -80,11 +83,12 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     assert metrics["expert"]["policies"] == ["expert"] and metrics["expert"]["aggregate"]["nominal"]["expert"]["n"] == 1
     assert checks["m2-coupling_s0"]["rho_model"] is not None and checks["bc_s0"]["rho_model"] is None
     comparison = json.loads((out / "comparison.json").read_text())
-    assert comparison["policies"] == ["m2-coupling", "bc"]
+    assert comparison["policies"] == ["m2-coupling", "m2-coupling+handover", "bc"]
     assert metrics["rrd"] == str(out / "rollouts.rrd")
     entities = read_rrd(out / "rollouts.rrd")  # Rerun's own reader: every rollout has its subtree
     for rec in metrics["scenarios"]["perturbed"]:
-        root = f"/rollouts/{rec['label']}_s0/{rec['name']}"
+        label = rec["label"].replace("+handover", "_s0_handover") if "+" in rec["label"] else f"{rec['label']}_s0"
+        root = f"/rollouts/{label}/{rec['name']}"
         steps, times, q = temporal(entities[f"{root}/joints/q"], "Scalars:scalars")
         assert list(steps) == list(range(rec["n_samples"])) and q.shape == (rec["n_samples"], 2)
         np.testing.assert_allclose(times, 0.05 * steps, atol=1e-9)
@@ -104,10 +108,11 @@ def test_cli_errors_and_options(tmp_path, capsys):
     code = main([str(m2_run()), "--demos", str(tmp_path / "empty"), "--out", str(tmp_path / "o3")])
     assert code == 2 and "--demos" in capsys.readouterr().err
     out = tmp_path / "o4"
-    code = main([str(m2_run()), "--demos", str(demo_dir()), "--out", str(out), "--no-rrd", "--scenario", "nominal"])
-    assert code == 0
+    args = [str(m2_run()), "--demos", str(demo_dir()), "--out", str(out), "--no-rrd", "--scenario", "nominal"]
+    assert main([*args, "--no-handover"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert list(metrics["scenarios"]) == ["nominal"] and metrics["rrd"] is None
+    assert metrics["policies"] == ["m2-coupling"]
     assert not (out / "rollouts.rrd").exists() and not (out / "comparison.json").exists()
     assert main(["--help"]) == 0
 

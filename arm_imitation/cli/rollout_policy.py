@@ -197,6 +197,10 @@ def _print_table(metrics: dict) -> None:
     for label in expert["policies"]:
         cells = "".join(_cell(expert["aggregate"].get(s, {}).get(label)) for s in scen)
         print(f"{label:24s}{cells}{_extra_cells(expert['aggregate'], {}, label)}")
+    for label in metrics["policies"]:
+        if "handovers" in comparison[scen[0]].get(label, {}):
+            handed = ", ".join(f"{s} {comparison[s][label]['handovers']}/{comparison[s][label]['n']}" for s in scen)
+            print(f"{label}: rollouts handed to the goal regulator: {handed}")
     print(
         "cells: converged/n, diverged, median nse_task (failures count as inf); model nse: the model's own "
         "closed loop vs the demo (nse_task), in brackets the plant vs the model (nse_state); mismatch~expert: "

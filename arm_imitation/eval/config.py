@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 from arm_imitation.errors import ConfigError
 from arm_imitation.eval.scoring import Criteria
+from arm_imitation.learn.handover import HandoverConfig
 from arm_imitation.settings import option
 
 SCENARIOS = ("nominal", "perturbed", "pushes", "mismatch")
@@ -68,7 +69,9 @@ class TubeConfig:
 class EvalConfig:
     """Which scenarios, their parameters, the score thresholds, MuJoCo threads (0 = all CPUs);
     strict: a failed plant check raises :class:`~arm_imitation.errors.PlantCheckError` (needs the check);
-    diagnostics, expert_row, plant_certificate: the evaluation-only additions (they change no score)."""
+    diagnostics, expert_row, plant_certificate: the evaluation-only additions (they change no score);
+    handover: M2 runs are also rolled out under :class:`~arm_imitation.learn.handover.Handover` with
+    ``supervisor``'s thresholds, as a row of their own."""
 
     scenarios: tuple[str, ...] = option(SCENARIOS, f"scenarios to run, of {list(SCENARIOS)}", cli=False)
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig, metadata={"cli": False})
@@ -84,6 +87,8 @@ class EvalConfig:
     plant_certificate: bool = option(
         True, "M2: the certificate's plant section (V decrease over one real control period in a tube)"
     )
+    handover: bool = option(True, "M2: also roll out each run under the handover supervisor, as <label>+handover")
+    supervisor: HandoverConfig = field(default_factory=HandoverConfig, metadata={"cli": False})
 
     def __post_init__(self) -> None:
         bad = [s for s in self.scenarios if s not in SCENARIOS]

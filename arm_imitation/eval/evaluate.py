@@ -12,6 +12,7 @@ runs that would share a label are reported one by one under their unique names, 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -116,19 +117,13 @@ def evaluate_run(
     (M2) the certificate's plant section; ``results`` (optional) receives (label, demo case,
     RolloutResult, goal (2,) m) per batch (for figures); ``expert``: the evaluation's ExpertRow (or None)."""
     records, stats = [], {"physics_steps": 0, "sim_wall_s": 0.0}
-    engine = EngineConfig(threads=cfg.threads)
     for case in lr.cases:
         batch = build_batch(lr.plant, case, cfg.scenarios, cfg.scenario, name)
-        scores: list[dict] = []
-
-        def scorer(r: RolloutResult, case=case, batch=batch, scores=scores) -> list[dict]:  # scored once
-            if not scores:
-                scores.extend(score_rows(r, case, lr, cfg.criteria, batch.pushes))
-            return scores
-
-        res = simulate(lr.plant, lr.policy, batch, engine, observers, scorer)
-        rows = rollout_records(res, scorer(res), batch, lr, label, case)
+        res, scores = _scored_rollouts(lr, lr.policy, case, batch, cfg, observers)
+        rows = rollout_records(res, scores, batch, lr, label, case)
         records += _diagnosed(rows, res, batch, case, lr, cfg, expert)
+        if cfg.handover and lr.policy.P is not None:
+            records += _handover_records(lr, case, batch, label, cfg, expert, observers)
         if results is not None:
             results.append((label, case, res, lr.plant.goal_xy))
         stats["physics_steps"] += res.physics_steps
@@ -139,6 +134,34 @@ def evaluate_run(
 
         check["plant_certificate"] = plant_certificate(lr.plant, lr.policy, lr.cases, cfg.certificate)
     return records, {**check, "label": label, "run": str(lr.run_dir), **stats}
+
+
+def _scored_rollouts(lr: LoadedRun, policy, case, batch, cfg: EvalConfig, observers) -> tuple[RolloutResult, list]:
+    """``batch`` rolled out under ``policy`` and its score dicts (scored once, also for the observers)."""
+    scores: list[dict] = []
+
+    def scorer(r: RolloutResult) -> list[dict]:
+        if not scores:
+            scores.extend(score_rows(r, case, lr, cfg.criteria, batch.pushes))
+        return scores
+
+    res = simulate(lr.plant, policy, batch, EngineConfig(threads=cfg.threads), observers, scorer)
+    return res, scorer(res)
+
+
+def _handover_records(lr: LoadedRun, case, batch, label: str, cfg: EvalConfig, expert, observers) -> list[dict]:
+    """The records of ``batch`` rolled out under the handover supervisor (label ``<label>+handover``,
+    also the observers' policy label), each with its ``handover_step`` (−1: M2 acted throughout)."""
+    from arm_imitation.learn.handover import GoalRegulator, Handover, handover_label
+
+    sup = cfg.supervisor
+    regulator = GoalRegulator(lr.plant.rigid_arm(), lr.plant.q_goal, sup.kp, sup.kd)
+    policy = Handover(lr.policy, regulator, sup, len(batch.names))
+    supervised = dataclasses.replace(batch, label=handover_label(batch.label))
+    res, scores = _scored_rollouts(lr, policy, case, supervised, cfg, observers)
+    rows = rollout_records(res, scores, batch, lr, handover_label(label), case)
+    rows = [{**r, "handover_step": int(k)} for r, k in zip(rows, policy.handover_step)]
+    return _diagnosed(rows, res, batch, case, lr, cfg, expert)
 
 
 def _diagnosed(rows: list[dict], res, batch, case, lr: LoadedRun, cfg: EvalConfig, expert) -> list[dict]:
@@ -208,10 +231,11 @@ def evaluate_runs(run_dirs, demos: Path | None, cfg: EvalConfig, observers=(), r
             scenarios[rec["scenario"]].append(rec)
         checks[name] = check
         physics, sim_wall = physics + check["physics_steps"], sim_wall + check["sim_wall_s"]
-    policies = list(dict.fromkeys(labels))
+    policies = list(dict.fromkeys(r["label"] for recs in scenarios.values() for r in recs))
     config = {"scenarios": list(cfg.scenarios), "scenario": describe(cfg.scenario, runs[0].plant.control_period)}
     config.update(criteria=asdict(cfg.criteria), threads=cfg.threads, certificate=asdict(cfg.certificate))
-    config.update({k: getattr(cfg, k) for k in ("diagnostics", "expert_row", "plant_certificate")})
+    config.update({k: getattr(cfg, k) for k in ("diagnostics", "expert_row", "plant_certificate", "handover")})
+    config["supervisor"] = asdict(cfg.supervisor)
     metrics = {
         "version": __version__,
         "policies": policies,

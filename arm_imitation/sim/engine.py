@@ -201,7 +201,9 @@ def _control(policy, run: _Run, k: int, q: np.ndarray, qd: np.ndarray, limits: n
     """Record sample k of the live rows, evaluate the policy once; returns the clipped torque (n, 2)."""
     live = np.flatnonzero(run.alive)
     run.q[live, k], run.qd[live, k] = q, qd
-    cmd = np.asarray(policy.act(q, qd), dtype=np.float64).reshape(len(live), 2)
+    act_rows = getattr(policy, "act_rows", None)  # a stateful policy is told which rows are live
+    cmd = policy.act(q, qd) if act_rows is None else act_rows(live, q, qd)
+    cmd = np.asarray(cmd, dtype=np.float64).reshape(len(live), 2)
     run.tau_cmd[live, k] = cmd
     tau = np.clip(cmd, -limits, limits)
     run.tau[live, k] = tau

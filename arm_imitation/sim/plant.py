@@ -27,7 +27,9 @@ ELBOW_BODY = LINK_BODIES[1]
 
 
 class TorquePolicy(Protocol):
-    """What the engine needs: batched torque (B, 2) N·m from q (B, 2) rad and qd (B, 2) rad/s."""
+    """What the engine needs: batched torque (B, 2) N·m from q (B, 2) rad and qd (B, 2) rad/s. A
+    policy with per-rollout state also offers ``act_rows(rows, q, qd)``: the engine then passes the
+    batch indices (n,) of the live rows beside their states."""
 
     def act(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray: ...
 

@@ -17,6 +17,7 @@ from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.eval.scoring import bootstrap_median_ci
 from arm_imitation.eval.stats import paired_comparison
 from arm_imitation.paper.closed_loop.study import StudyConfig
+from arm_imitation.paper.closed_loop.summary import with_handover_rows
 
 
 def nominal_nse(rec: dict, metric: str = "nse_task") -> float:
@@ -36,14 +37,17 @@ def _median_of(rs: list[dict], key: str, scenario: str = "nominal") -> str:
 
 
 def _failures(rs: list[dict]) -> str:
-    """Failure classes of the rollouts that did not converge, summed over jobs and scenarios."""
+    """Failure classes of the rollouts that did not converge, summed over jobs and scenarios (and,
+    for the handover supervisor's rows, how many rollouts it handed to the goal regulator)."""
     total: dict[str, int] = {}
     for r in rs:
         for per in r["scenarios"].values():
             for k, v in (per.get("failure_classes") or {}).items():
                 if k != "converged" and v:
                     total[k] = total.get(k, 0) + v
-    return ", ".join(f"{k} {v}" for k, v in sorted(total.items())) or "-"
+    text = ", ".join(f"{k} {v}" for k, v in sorted(total.items())) or "-"
+    pers = [per for r in rs for per in r["scenarios"].values() if per.get("handovers") is not None]
+    return f"{text}; handed over {sum(p['handovers'] for p in pers)}/{sum(p['n'] for p in pers)}" if pers else text
 
 
 def _vs_expert(rs: list[dict]) -> str:
@@ -219,6 +223,7 @@ def paired_sections(paired: dict[str, dict]) -> str:
 def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -> dict:
     """results.json (records, the overall block, ``paired``: reference -> method -> paired comparison,
     and ``paired_vs_bc``: the first BC reference's block) and table.md in ``out``."""
+    n_jobs, records = len(records), with_handover_rows(records)
     block = overall(records, cfg.scenarios)
     paired = {ref: p for ref in bc_labels(cfg) if (p := paired_vs(records, ref))}
     first = next(iter(paired.values()), {})
@@ -226,7 +231,7 @@ def write_report(out: Path, records: list[dict], cfg: StudyConfig, meta: dict) -
     atomic_write_json(out / "results.json", doc)
     text = (
         f"# Closed-loop study\n\ncommand: `{meta['command']}`\n\nwall time {meta['wall_s']:.0f} s, "
-        f"{len(records)} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
+        f"{n_jobs} jobs\n\n## Per shape × variant × method (median over seeds/folds; counts summed)\n\n"
         f"{table_md(records, cfg.scenarios)}\n\n## Overall (median over shapes × seeds × folds, 95% bootstrap CI;"
         f" failures count as inf)\n\n{overall_md(block, cfg.scenarios)}\n\n## Paired against BC (same shape, variant,"
         f" seed, fold; nominal nse_task)\n\n{paired_sections(paired)}\n"

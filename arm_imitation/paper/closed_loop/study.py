@@ -187,14 +187,20 @@ def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
     }
 
 
+def eval_config(cfg: StudyConfig):
+    """The strict EvalConfig of every job's evaluation (defaults besides the study's scenarios)."""
+    from arm_imitation.eval.config import EvalConfig
+
+    return EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario, threads=cfg.threads, strict=True)
+
+
 def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
     """Strict evaluation of one run: a failed plant check is not passed over but recorded as the
     job's ``strict_failure`` (and reported on stderr); the metrics are written either way."""
-    from arm_imitation.eval.evaluate import EvalConfig, evaluate_runs
+    from arm_imitation.eval.evaluate import evaluate_runs
 
-    strict = EvalConfig(scenarios=cfg.scenarios, scenario=cfg.scenario, threads=cfg.threads, strict=True)
     try:
-        metrics = evaluate_runs([run], folder, strict)
+        metrics = evaluate_runs([run], folder, eval_config(cfg))
     except PlantCheckError as exc:
         print(f"closed_loop_study: {run}: {exc}", file=sys.stderr)
         metrics = dict(exc.metrics, strict_failure=str(exc))
@@ -205,10 +211,12 @@ def _evaluate(run: Path, folder: Path, cfg: StudyConfig) -> dict:
 def job_config(job: Job, cfg: StudyConfig) -> dict:
     """Everything a job's result depends on besides its data (JSON-ready; paths relative to the work folder)."""
     settings = train_settings(job, Path("D/v/s"), cfg)
+    evaluation = eval_config(cfg)
     return {
         "train": settings_to_dict(dataclasses.replace(settings, demo_dir=Path("D"))),
         "scenarios": list(cfg.scenarios),
         "scenario": json.loads(json.dumps(cfg.scenario.__dict__)),
+        "handover": {"on": evaluation.handover, **dataclasses.asdict(evaluation.supervisor)},
     }
 
 

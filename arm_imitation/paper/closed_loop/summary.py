@@ -34,9 +34,32 @@ def _expert_summary(metrics: dict) -> dict | None:
     return {s: {k: per[label].get(k) for k in keys} for s, per in expert["aggregate"].items() if label in per}
 
 
+def _handover_summary(metrics: dict, label: str) -> dict | None:
+    """The per-scenario summary of the run's rollouts under the handover supervisor, with the count of
+    rollouts handed over (None when the evaluation had none)."""
+    from arm_imitation.learn.handover import handover_label
+
+    key = handover_label(label)
+    if key not in metrics["policies"]:
+        return None
+    agg = metrics["aggregate"]
+    return {s: {**_scenario_summary(per[key]), "handovers": per[key].get("handovers")} for s, per in agg.items()}
+
+
+def with_handover_rows(records: list[dict]) -> list[dict]:
+    """``records`` with, after each job that has a handover summary, a record of its own for it
+    (method ``<method>+handover``, its scenarios; plant check and certificate are the policy's)."""
+    out = []
+    for r in records:
+        out.append(r)
+        if r.get("handover"):
+            out.append({**r, "method": f"{r['method']}+handover", "scenarios": r["handover"], "handover": None})
+    return out
+
+
 def summarize_metrics(metrics: dict) -> dict:
     """Per-scenario medians/counts (with the diagnostics), the plant check, the certificate's plant
-    section and the expert row of a single-run metrics.json dict."""
+    section, the expert row and the handover supervisor's rollouts of a single-run metrics.json dict."""
     label = metrics["policies"][0]
     out = {scen: _scenario_summary(per[label]) for scen, per in metrics["aggregate"].items()}
     check = next(iter(metrics["plant_check"].values()))
@@ -53,6 +76,7 @@ def summarize_metrics(metrics: dict) -> dict:
         if cert is None
         else {"passed": cert.get("passed"), **{k: cert.get(k) for k in CERTIFICATE_KEYS}},
         "expert": _expert_summary(metrics),
+        "handover": _handover_summary(metrics, label),
         "rollout_s": metrics["timing"]["wall_time_s"],
         "strict_failure": metrics.get("strict_failure"),
     }

@@ -1,0 +1,132 @@
+"""Handover supervisor: an M2 policy that hands the arm to a goal regulator when the plant leaves the
+model's certified decrease (a dual-mode controller; docs/method.md, "Handover").
+
+Per rollout, from its first state x_0 the supervisor propagates the model's own closed loop in the
+lifted space, ẑ_0 = φ(x_0), ẑ_{t+1} = A_CL ẑ_t, and its Lyapunov value V̂_t = ẑ_tᵀ P ẑ_t (P from the
+certificate: P − A_CLᵀ P A_CL = I, so V̂_t → 0 geometrically). At every control step it measures
+V_t = φ(x_t)ᵀ P φ(x_t) on the arm's state and keeps the M2 torque while
+
+    V_t ≤ κ V̂_t        and        V̂_t > η V̂_0,
+
+i.e. while the arm stays within a factor κ of what the certified model promises and the model's own
+closed loop has not yet arrived (V̂ fallen by η). At the first step where either fails, it hands the
+rollout over, for good, to the computed-torque goal regulator :class:`GoalRegulator`,
+
+    τ = M(q) a + c(q, q̇),   a = k_p (q_goal − q) − k_d q̇,
+
+on the nominal arm's closed-form dynamics (:class:`~arm_imitation.task.dynamics.RigidArm`, the model
+the computed-torque α already uses). On the nominal arm the regulator's error obeys q̃̈ = −k_p q̃ − k_d q̃̇
+within the period, so every rollout converges: either V_t ≤ κ V̂_t → 0 while M2 acts, or the regulator
+acts from the handover on. The regulator knows only the goal and the nominal dynamics, never the
+demonstration. Units: q (B, 2) rad, qd (B, 2) rad/s, torques N·m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from arm_imitation.errors import ConfigError, DataShapeError
+from arm_imitation.settings import option
+from arm_imitation.task.dynamics import RigidArm
+
+
+def handover_label(label: str) -> str:
+    """The label of a run's rollouts under the handover supervisor."""
+    return f"{label}+handover"
+
+
+@dataclass(frozen=True)
+class HandoverConfig:
+    """The supervisor's thresholds and the regulator's gains (see the module docstring)."""
+
+    kappa: float = option(3.0, "handover when the arm's V exceeds the model's predicted V̂ by this factor")
+    terminal: float = option(1e-3, "handover once the model's own V̂ has fallen below this fraction of V̂_0")
+    kp: float = option(100.0, "1/s², the goal regulator's stiffness (the recording expert's)")
+    kd: float = option(20.0, "1/s, the goal regulator's damping (the recording expert's)")
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.kappa) and self.kappa >= 1):
+            raise ConfigError(f"HandoverConfig.kappa must be finite and >= 1, got {self.kappa!r}")
+        if not 0 <= self.terminal < 1:
+            raise ConfigError(f"HandoverConfig.terminal must be in [0, 1), got {self.terminal!r}")
+        if not (self.kp > 0 and self.kd > 0 and np.isfinite(self.kp) and np.isfinite(self.kd)):
+            raise ConfigError(f"HandoverConfig needs finite kp, kd > 0, got {self.kp!r}, {self.kd!r}")
+
+
+@dataclass(frozen=True)
+class GoalRegulator:
+    """Computed-torque PD regulation at ``q_goal`` (2,) rad on ``arm``: τ = M(q) a + c(q, q̇) with
+    a = kp (q_goal − q) − kd q̇ (rad/s²)."""
+
+    arm: RigidArm
+    q_goal: np.ndarray
+    kp: float
+    kd: float
+
+    def acceleration(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The commanded joint acceleration a (B, 2) rad/s²."""
+        return self.kp * (self.q_goal - q) - self.kd * qd
+
+    def act(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Torque (B, 2) N·m (unclipped) for q (B, 2) rad, qd (B, 2) rad/s."""
+        q, qd = np.atleast_2d(q), np.atleast_2d(qd)
+        return self.arm.torque(q, qd, self.acceleration(q, qd), np)
+
+
+class Handover:
+    """``policy`` (an M2 :class:`~arm_imitation.learn.deploy.Policy`) under the supervisor, for one
+    lock-step batch of ``n_rows`` rollouts that all start at the first call. ``handover_step`` (n_rows,)
+    is the control step of each row's handover (−1: M2 throughout)."""
+
+    method = "handover"
+
+    def __init__(self, policy, regulator: GoalRegulator, config: HandoverConfig, n_rows: int) -> None:
+        if getattr(policy, "P", None) is None or not (policy.certificate or {}).get("A_CL"):
+            raise ConfigError("the handover supervisor needs an M2 policy with its certificate (A_CL and P)")
+        self.policy, self.regulator, self.config = policy, regulator, config
+        self.A_CL = np.asarray(policy.certificate["A_CL"], dtype=np.float64)
+        self.handover_step = np.full(int(n_rows), -1)
+        self._z = self._v0 = None
+        self._k = 0
+
+    def _predicted(self, rows: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """V̂_k of ``rows`` (advancing the model's closed loop one step per call)."""
+        if self._z is None:
+            self._z = np.zeros((len(self.handover_step), z.shape[1]))
+            self._z[rows] = z
+        else:
+            self._z = self._z @ self.A_CL.T
+        v_hat = np.einsum("bi,ij,bj->b", self._z, self.policy.P, self._z)
+        if self._v0 is None:
+            self._v0 = v_hat.copy()
+        return v_hat[rows]
+
+    def act_rows(self, rows, q, qd) -> np.ndarray:
+        """Torque (n, 2) N·m of the live ``rows`` (n,) (indices into the batch) at q, qd (n, 2)."""
+        rows = np.asarray(rows, dtype=int)
+        q, qd = np.atleast_2d(q), np.atleast_2d(qd)
+        if len(rows) != len(q) or (len(rows) and rows.max() >= len(self.handover_step)):
+            raise DataShapeError(f"handover: {len(q)} states for rows {rows.tolist()} of {len(self.handover_step)}")
+        z = self.policy.lifted(q, qd)
+        v = np.einsum("bi,ij,bj->b", z, self.policy.P, z)
+        v_hat = self._predicted(rows, z)
+        cfg = self.config
+        leave = ~(v <= cfg.kappa * v_hat) | (v_hat <= cfg.terminal * self._v0[rows])
+        fresh = rows[leave & (self.handover_step[rows] < 0)]
+        self.handover_step[fresh] = self._k
+        self._k += 1
+        tau = self.policy.act(q, qd)
+        handed = self.handover_step[rows] >= 0
+        if handed.any():
+            tau[handed] = self.regulator.act(q[handed], qd[handed])
+        return tau
+
+    def act(self, q, qd) -> np.ndarray:
+        """Torque (B, 2) N·m when every row of the batch is live."""
+        return self.act_rows(np.arange(len(np.atleast_2d(q))), q, qd)
+
+    def lyapunov(self, q, qd) -> np.ndarray:
+        """M2's zᵀ P z (B,), recorded beside the rollout as for the plain policy."""
+        return self.policy.lyapunov(q, qd)
