@@ -138,15 +138,25 @@ def test_a_recording_task_writes_nothing_once_its_driver_is_gone(tmp_path):
     assert [r.tag for r in record_demo(cfg, xml, "Line", 0, str(tmp_path), (host, os.getpid()))] == ["clean"]
 
 
-def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
+def _ctrl_c_after_the_first_file(out: Path) -> tuple[subprocess.Popen, str]:
     args = ["arm_imitation.cli.record_demos", "--shape", "Line", "--workers", "1", "--no-progress", "--out", "."]
-    proc = _start(args, tmp_path)
-    _wait_for_files(tmp_path / "Line", proc)
+    out.mkdir()
+    proc = _start(args, out)
+    _wait_for_files(out / "Line", proc)
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C, as a terminal sends it: to the whole process group
     _, err = proc.communicate(timeout=60)
+    return proc, err
+
+
+def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
+    for attempt in range(3):  # on a loaded machine the recording may complete before the signal lands
+        out = tmp_path / f"attempt{attempt}"
+        proc, err = _ctrl_c_after_the_first_file(out)
+        if not (proc.returncode == 0 and _manifest(out / "Line")["status"] == "complete"):
+            break
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
-    assert _manifest(tmp_path / "Line")["status"] == "recording"
-    proc = _start(["arm_imitation.cli.train_policy", "--demos", str(tmp_path), "--shape", "Line"], tmp_path)
+    assert _manifest(out / "Line")["status"] == "recording"
+    proc = _start(["arm_imitation.cli.train_policy", "--demos", str(out), "--shape", "Line"], out)
     time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
