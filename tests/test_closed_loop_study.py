@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -16,6 +17,7 @@ from arm_imitation.paper.closed_loop.study import (
     Job,
     MethodSpec,
     StudyConfig,
+    finished_training,
     jobs,
     parse_method,
     train_settings,
@@ -111,6 +113,21 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     )
     assert json.loads((out / "results.json").read_text())["records"] == res["records"]
     assert "2 finished jobs reused, 0 run" in capsys.readouterr().err
+    # an evaluation-only change runs both jobs again but reuses their trainings
+    argv = ["--quick", "--methods", "m2_coupling", "bc", "--work", str(work), "--no-plots", "--n-pushes", "1"]
+    assert tool.main([*argv, "--out", str(tmp_path / "fewer_pushes")]) == 0
+    assert "0 finished jobs reused, 2 run" in capsys.readouterr().err
+    fewer = json.loads((tmp_path / "fewer_pushes" / "results.json").read_text())["records"]
+    assert [r["training_reused"] for r in fewer] == [True, True, True] and not res["records"][0]["training_reused"]
+    assert [r["train_s"] for r in fewer] == [r["train_s"] for r in res["records"]]
+    assert all(r["scenarios"]["pushes"]["n"] == 1 for r in fewer)
+    cfg = tool.study_config(tool.build_parser().parse_args(argv))
+    job = next(j for j in jobs(cfg) if j.method.name == "bc")
+    folder = work / "demos" / job.variant / job.shape
+    settings = train_settings(job, folder, cfg)
+    assert finished_training(settings, folder)["status"] == fewer[2]["status"]
+    assert finished_training(dataclasses.replace(settings, seed=7), folder) is None  # other settings: train
+    assert finished_training(dataclasses.replace(settings, out=tmp_path / "none"), folder) is None
     # Ray tasks (a fresh work folder) give the same numbers as the serial path of the command above
     via_ray = tmp_path / "ray"
     argv = ["--quick", "--methods", "m2_coupling", "bc", "--workers", "2", "--no-plots", "--no-progress"]
