@@ -72,7 +72,8 @@ def test_regulator_converges_on_the_arm_from_random_starts(board):
 
 
 def test_config_and_policy_are_checked():
-    for bad in ({"kappa": 0.5}, {"kappa": np.inf}, {"terminal": 1.0}, {"terminal": -0.1}, {"kp": 0.0}, {"kd": -1.0}):
+    bad_values = ({"kappa": 0.5}, {"kappa": np.inf}, {"terminal": 1.0}, {"terminal": -0.1}, {"arm_terminal": 1.0})
+    for bad in (*bad_values, {"kp": 0.0}, {"kd": -1.0}):
         with pytest.raises(ConfigError):
             HandoverConfig(**bad)
     plant = _vertical_plant()
@@ -88,11 +89,11 @@ def _heldout_batch(plant: Plant):
 
 
 def test_switching_rule_on_a_trained_run():
-    """Before its handover step every row satisfies V_k ≤ κ V̂_k and V̂_k > η V̂_0 (V̂ from the model's
-    own closed loop A_CLᵏ φ(x_0)); at that step one of them fails; from then on the commanded torque is
-    the regulator's at the measured state, before it the policy's."""
+    """Before its handover step every row satisfies V_k ≤ κ V̂_k, V̂_k > η V̂_0 and V_k ≥ η_arm V̂_0 (V̂
+    from the model's own closed loop A_CLᵏ φ(x_0)); at that step one of them fails; from then on the
+    commanded torque is the regulator's at the measured state, before it the policy's."""
     plant, policy = _vertical_plant(), load_policy(m2_run())
-    cfg = HandoverConfig(kappa=1.5, terminal=1e-2)
+    cfg = HandoverConfig(kappa=1.5, terminal=1e-2, arm_terminal=1e-2)
     batch = _heldout_batch(plant)
     sup = Handover(policy, _regulator(plant, cfg), cfg, len(batch.names))
     res = simulate(plant, sup, batch)
@@ -102,7 +103,7 @@ def test_switching_rule_on_a_trained_run():
         z = policy.lifted(q[:T], qd[:T])
         zh = np.stack([np.linalg.matrix_power(A, k) @ z[0] for k in range(T)])
         V, Vh = (np.einsum("ti,ij,tj->t", w, P, w) for w in (z, zh))
-        ok = (V <= cfg.kappa * Vh) & (Vh > cfg.terminal * Vh[0])
+        ok = (V <= cfg.kappa * Vh) & (Vh > cfg.terminal * Vh[0]) & (V >= cfg.arm_terminal * Vh[0])
         k = int(sup.handover_step[i])
         end = T if k < 0 else k
         assert ok[:end].all() and (k < 0 or not ok[k])

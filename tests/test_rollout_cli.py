@@ -13,6 +13,7 @@ from rerun_fixtures import read_rrd, temporal
 from rollout_fixtures import bc_run, demo_dir, m2_run
 
 from arm_imitation.cli.rollout_policy import build_parser, eval_config, main, scenario_list
+from arm_imitation.learn.handover import HandoverConfig
 
 REQUIRED = {
     "nse_state",
@@ -122,7 +123,9 @@ def test_parser_and_scenario_selection():
     assert scenario_list(args.scenario) == ("nominal", "pushes")
     assert scenario_list(None) is None and scenario_list(["all"]) == ("nominal", "perturbed", "pushes", "mismatch")
     assert eval_config(args).scenario.n_perturbed == 20 and args.rrd is None and not args.no_rrd
-    assert eval_config(args).scenarios == ("nominal", "pushes")
+    assert eval_config(args).scenarios == ("nominal", "pushes") and eval_config(args).supervisor.kappa == 3.0
+    args = build_parser().parse_args(["r", "--out", "o", "--handover-kappa", "2", "--handover-arm", "0.01"])
+    assert eval_config(args).supervisor == HandoverConfig(kappa=2.0, arm_terminal=0.01)
     with pytest.raises(SystemExit):
         build_parser().parse_args(["r", "--out", "o", "--rrd", "x.rrd", "--no-rrd"])
     assert Path(build_parser().parse_args(["r", "--out", "o", "--connect"]).connect).name == "proxy"

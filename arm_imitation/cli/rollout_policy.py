@@ -31,6 +31,7 @@ from arm_imitation.cli.options import CONFIG_HELP, HelpFormatter, add_settings, 
 from arm_imitation.errors import CheckpointError, ConfigError, OutputError, PlantCheckError
 from arm_imitation.eval.config import SCENARIOS, EvalConfig, ScenarioConfig, TubeConfig
 from arm_imitation.eval.scoring import Criteria
+from arm_imitation.learn.handover import HandoverConfig
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_settings(p.add_argument_group("scenarios"), ScenarioConfig)
     add_settings(p.add_argument_group("scores"), Criteria)
     add_settings(p.add_argument_group("plant section of the certificate"), TubeConfig)
+    add_settings(p.add_argument_group("handover supervisor (M2)"), HandoverConfig)
     add_settings(p, EvalConfig)
     rrd = p.add_mutually_exclusive_group()
     rrd.add_argument("--rrd", type=Path, metavar="PATH", help="Rerun recording (default: OUT/rollouts.rrd)")
@@ -89,7 +91,7 @@ def scenario_list(chosen: list[str] | None) -> tuple[str, ...] | None:
 def eval_config(args: argparse.Namespace) -> EvalConfig:
     """EvalConfig of the defaults, the --config file and the options given, in that order."""
     file = config_file(args)
-    top = {k: v for k, v in file.items() if k not in ("scenario", "criteria", "certificate")}
+    top = {k: v for k, v in file.items() if k not in ("scenario", "criteria", "certificate", "supervisor")}
     scenarios = scenario_list(args.scenario)
     if scenarios is not None:
         top["scenarios"] = scenarios
@@ -100,6 +102,7 @@ def eval_config(args: argparse.Namespace) -> EvalConfig:
         scenario=merged_settings(ScenarioConfig, args, file.get("scenario")),
         criteria=merged_settings(Criteria, args, file.get("criteria")),
         certificate=merged_settings(TubeConfig, args, file.get("certificate")),
+        supervisor=merged_settings(HandoverConfig, args, file.get("supervisor")),
     )
 
 

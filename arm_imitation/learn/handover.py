@@ -9,7 +9,8 @@ V_t = φ(x_t)ᵀ P φ(x_t) on the arm's state and keeps the M2 torque while
     V_t ≤ κ V̂_t        and        V̂_t > η V̂_0,
 
 i.e. while the arm stays within a factor κ of what the certified model promises and the model's own
-closed loop has not yet arrived (V̂ fallen by η). At the first step where either fails, it hands the
+closed loop has not yet arrived (V̂ fallen by η); optionally also while V_t ≥ η_arm V̂_0 (the arm itself
+has not arrived; ``arm_terminal``, off by default). At the first step where one fails, it hands the
 rollout over, for good, to the computed-torque goal regulator :class:`GoalRegulator`,
 
     τ = M(q) a + c(q, q̇),   a = k_p (q_goal − q) − k_d q̇,
@@ -41,16 +42,24 @@ def handover_label(label: str) -> str:
 class HandoverConfig:
     """The supervisor's thresholds and the regulator's gains (see the module docstring)."""
 
-    kappa: float = option(3.0, "handover when the arm's V exceeds the model's predicted V̂ by this factor")
-    terminal: float = option(1e-3, "handover once the model's own V̂ has fallen below this fraction of V̂_0")
-    kp: float = option(100.0, "1/s², the goal regulator's stiffness (the recording expert's)")
-    kd: float = option(20.0, "1/s, the goal regulator's damping (the recording expert's)")
+    kappa: float = option(
+        3.0, "handover when the arm's V exceeds the model's predicted V̂ by this factor", flag="--handover-kappa"
+    )
+    terminal: float = option(
+        1e-3, "handover once the model's own V̂ has fallen below this fraction of V̂_0", flag="--handover-terminal"
+    )
+    arm_terminal: float = option(
+        0.0, "handover once the arm's own V has fallen below this fraction of V̂_0 (0: off)", flag="--handover-arm"
+    )
+    kp: float = option(100.0, "1/s², the goal regulator's stiffness (the recording expert's)", flag="--regulator-kp")
+    kd: float = option(20.0, "1/s, the goal regulator's damping (the recording expert's)", flag="--regulator-kd")
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.kappa) and self.kappa >= 1):
             raise ConfigError(f"HandoverConfig.kappa must be finite and >= 1, got {self.kappa!r}")
-        if not 0 <= self.terminal < 1:
-            raise ConfigError(f"HandoverConfig.terminal must be in [0, 1), got {self.terminal!r}")
+        for name in ("terminal", "arm_terminal"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ConfigError(f"HandoverConfig.{name} must be in [0, 1), got {getattr(self, name)!r}")
         if not (self.kp > 0 and self.kd > 0 and np.isfinite(self.kp) and np.isfinite(self.kd)):
             raise ConfigError(f"HandoverConfig needs finite kp, kd > 0, got {self.kp!r}, {self.kd!r}")
 
@@ -113,7 +122,8 @@ class Handover:
         v = np.einsum("bi,ij,bj->b", z, self.policy.P, z)
         v_hat = self._predicted(rows, z)
         cfg = self.config
-        leave = ~(v <= cfg.kappa * v_hat) | (v_hat <= cfg.terminal * self._v0[rows])
+        v0 = self._v0[rows]
+        leave = ~(v <= cfg.kappa * v_hat) | (v_hat <= cfg.terminal * v0) | (v < cfg.arm_terminal * v0)
         fresh = rows[leave & (self.handover_step[rows] < 0)]
         self.handover_step[fresh] = self._k
         self._k += 1
