@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 
 from arm_imitation.errors import ConfigError
+from arm_imitation.learn.training import finished_training
 from arm_imitation.paper.closed_loop.report import paired_vs
 from arm_imitation.paper.closed_loop.study import (
     Job,
     MethodSpec,
     StudyConfig,
-    finished_training,
     jobs,
     parse_method,
     train_settings,
@@ -125,9 +125,9 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     job = next(j for j in jobs(cfg) if j.method.name == "bc")
     folder = work / "demos" / job.variant / job.shape
     settings = train_settings(job, folder, cfg)
-    assert finished_training(settings, folder)["status"] == fewer[2]["status"]
-    assert finished_training(dataclasses.replace(settings, seed=7), folder) is None  # other settings: train
-    assert finished_training(dataclasses.replace(settings, out=tmp_path / "none"), folder) is None
+    assert finished_training(settings)["status"] == fewer[2]["status"]
+    assert finished_training(dataclasses.replace(settings, seed=7)) is None  # other settings: train
+    assert finished_training(dataclasses.replace(settings, out=tmp_path / "none")) is None
     # Ray tasks (a fresh work folder) give the same numbers as the serial path of the command above
     via_ray = tmp_path / "ray"
     argv = ["--quick", "--methods", "m2_coupling", "bc", "--workers", "2", "--no-plots", "--no-progress"]

@@ -15,6 +15,7 @@ losses, aggregation rounds); with ``policies.PAPER_RECIPE`` it is the paper's re
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from pathlib import Path
 
@@ -32,7 +33,7 @@ from arm_imitation.learn.checkpoint import (
     save_resume,
 )
 from arm_imitation.learn.config import TrainSettings, make_run_config, resume_key
-from arm_imitation.learn.dataset import DatasetConfig, load_dataset, padded
+from arm_imitation.learn.dataset import DatasetConfig, file_hashes, load_dataset, padded
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
 from arm_imitation.paths import check_output_dir, check_slug, inside
@@ -84,6 +85,24 @@ def _resume(out: Path, config: dict, model, opt) -> tuple[LoopState, dict]:
         )
     restore(model, opt, tensors, saved["optimizer"])
     return LoopState.from_dict(saved["loop"]), saved.get("health") or {}
+
+
+def finished_training(settings: TrainSettings) -> dict | None:
+    """The training metrics (metrics.json) of the run folder ``settings.out`` when it holds a finished
+    (not interrupted) training of this package version with exactly ``settings`` on the demo files now
+    in ``settings.demo_dir``; None otherwise. A sweep whose evaluation alone changed reuses such a run."""
+    run = Path(settings.out)
+    try:
+        stored = json.loads((run / "settings.json").read_text())
+        metrics = json.loads((run / "metrics.json").read_text())
+        config = json.loads((run / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())
+    files = {f["name"]: f["sha256"] for f in config.get("data", {}).get("files", [])}
+    same = stored == json.loads(json.dumps(settings_to_dict(resolved))) and metrics.get("version") == __version__
+    same = same and files == {f["name"]: f["sha256"] for f in file_hashes(settings.demo_dir)[0]}
+    return metrics if same and metrics.get("status") not in (None, "interrupted") else None
 
 
 def train(

@@ -170,32 +170,11 @@ def train_settings(job: Job, folder: Path, cfg: StudyConfig):
     return TrainSettings(demo_dir=folder, **{**fields, **dict(job.method.options)})
 
 
-def finished_training(settings, folder: Path) -> dict | None:
-    """The training metrics of the run folder ``settings.out`` when it holds a finished (not
-    interrupted) training of this package version with exactly ``settings`` on the demo files now in
-    ``folder``; None otherwise (the job trains). A job whose evaluation alone changed reuses it."""
-    from arm_imitation import __version__
-    from arm_imitation.learn.dataset import file_hashes
-
-    run = Path(settings.out)
-    try:
-        stored = json.loads((run / "settings.json").read_text())
-        metrics = json.loads((run / "metrics.json").read_text())
-        config = json.loads((run / "config.json").read_text())
-    except (OSError, ValueError):
-        return None
-    resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())
-    files = {f["name"]: f["sha256"] for f in config.get("data", {}).get("files", [])}
-    same = stored == json.loads(json.dumps(settings_to_dict(resolved))) and metrics.get("version") == __version__
-    same = same and files == {f["name"]: f["sha256"] for f in file_hashes(folder)[0]}
-    return metrics if same and metrics.get("status") not in (None, "interrupted") else None
-
-
 def _train(job: Job, folder: Path, cfg: StudyConfig) -> dict:
-    from arm_imitation.learn.training import train
+    from arm_imitation.learn.training import finished_training, train
 
     settings = train_settings(job, folder, cfg)
-    m = finished_training(settings, folder)
+    m = finished_training(settings)
     reused = m is not None
     if not reused:
         code, m = train(settings, overwrite=True)
