@@ -140,6 +140,7 @@ def test_a_recording_task_writes_nothing_once_its_driver_is_gone(tmp_path):
 
 def _ctrl_c_after_the_first_file(out: Path) -> tuple[subprocess.Popen, str]:
     args = ["arm_imitation.cli.record_demos", "--shape", "Line", "--workers", "1", "--no-progress", "--out", "."]
+    args += ["--n-noise", "20", "--n-perturb", "20"]  # ~300 files: the signal lands while they are written
     out.mkdir()
     proc = _start(args, out)
     _wait_for_files(out / "Line", proc)
