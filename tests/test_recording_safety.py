@@ -93,11 +93,17 @@ def test_files_added_after_a_recording_are_refused(tmp_path):
         load_dataset(tmp_path / "Line", DatasetConfig())
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args: list[str], cwd: Path) -> subprocess.Popen:
-    """The command in its own process group, as a terminal runs it (Ctrl-C reaches the whole group)."""
+    """The command in its own process group, as a terminal runs it (Ctrl-C reaches the whole group),
+    with Ctrl-C's default disposition: a test run started in the background of a shell without job
+    control inherits SIGINT ignored, and the command would never see the signal."""
     cmd = [sys.executable, "-m", *args]
     pipes = dict(stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return subprocess.Popen(cmd, env=ENV, cwd=cwd, start_new_session=True, **pipes)
+    return subprocess.Popen(cmd, env=ENV, cwd=cwd, start_new_session=True, preexec_fn=_default_sigint, **pipes)
 
 
 def _wait_for_files(folder: Path, proc: subprocess.Popen, n: int = 1) -> None:
