@@ -16,9 +16,11 @@ rollout over, for good, to the computed-torque goal regulator :class:`GoalRegula
     τ = M(q) a + c(q, q̇),   a = k_p (q_goal − q) − k_d q̇,
 
 on the nominal arm's closed-form dynamics (:class:`~arm_imitation.task.dynamics.RigidArm`, the model
-the computed-torque α already uses). On the nominal arm the regulator's error obeys q̃̈ = −k_p q̃ − k_d q̃̇
-within the period, so every rollout converges: either V_t ≤ κ V̂_t → 0 while M2 acts, or the regulator
-acts from the handover on. The regulator knows only the goal and the nominal dynamics, never the
+the computed-torque α already uses). Since V̂ decays geometrically, M2 acts for a finite time fixed by
+the start, with the arm's state bounded by V_t ≤ κ V̂_t meanwhile; from the handover on, the
+regulator acts (its error obeys q̃̈ = −k_p q̃ − k_d q̃̇ up to the variation of M and c within a
+period: locally exponentially stable on the arm, and tested, not proven, from far away;
+tests/test_handover.py). The regulator knows only the goal and the nominal dynamics, never the
 demonstration. Units: q (B, 2) rad, qd (B, 2) rad/s, torques N·m.
 """
 
@@ -88,8 +90,6 @@ class Handover:
     """``policy`` (an M2 :class:`~arm_imitation.learn.deploy.Policy`) under the supervisor, for one
     lock-step batch of ``n_rows`` rollouts that all start at the first call. ``handover_step`` (n_rows,)
     is the control step of each row's handover (−1: M2 throughout)."""
-
-    method = "handover"
 
     def __init__(self, policy, regulator: GoalRegulator, config: HandoverConfig, n_rows: int) -> None:
         if getattr(policy, "P", None) is None or not (policy.certificate or {}).get("A_CL"):
