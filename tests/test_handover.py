@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rollout_fixtures import bc_run, heldout_record, m2_run, table_plant
+from rollout_fixtures import bc_run, demo_dir, heldout_record, m2_run, table_plant
 
+from arm_imitation.data.writer import read_demo
 from arm_imitation.errors import ConfigError
+from arm_imitation.eval.evaluate import load_run
 from arm_imitation.eval.plant_check import linearise
 from arm_imitation.eval.scenarios import ScenarioConfig, build_batch, demo_case
 from arm_imitation.eval.scoring import Criteria, converged
@@ -73,7 +75,8 @@ def test_regulator_converges_on_the_arm_from_random_starts(board):
 
 def test_config_and_policy_are_checked():
     bad_values = ({"kappa": 0.5}, {"kappa": np.inf}, {"terminal": 1.0}, {"terminal": -0.1}, {"arm_terminal": 1.0})
-    for bad in (*bad_values, {"kp": 0.0}, {"kd": -1.0}):
+    bad_times = ({"lag": -1}, {"lag": 2.5}, {"lag": True}, {"budget": -0.5}, {"budget": np.nan})
+    for bad in (*bad_values, *bad_times, {"kp": 0.0}, {"kd": -1.0}):
         with pytest.raises(ConfigError):
             HandoverConfig(**bad)
     plant = _vertical_plant()
@@ -88,14 +91,18 @@ def _heldout_batch(plant: Plant):
     return build_batch(plant, case, ("nominal", "perturbed", "pushes"), cfg, "m2")
 
 
-def test_switching_rule_on_a_trained_run():
-    """Before its handover step every row satisfies V_k ≤ κ V̂_k, V̂_k > η V̂_0 and V_k ≥ η_arm V̂_0 (V̂
-    from the model's own closed loop A_CLᵏ φ(x_0)); at that step one of them fails; from then on the
-    commanded torque is the regulator's at the measured state, before it the policy's."""
+@pytest.mark.parametrize("lag", [0, 3])
+def test_switching_rule_on_a_trained_run(lag):
+    """Before its handover step every row satisfies V_k ≤ κ V̂_{max(k−d, 0)}, V̂_k > η V̂_0,
+    V_k ≥ η_arm V̂_0 and k < T_M2 (V̂ from the model's own closed loop A_CLᵏ φ(x_0)); at that step one
+    of them fails; from then on the commanded torque is the regulator's at the measured state, before
+    it the policy's."""
     plant, policy = _vertical_plant(), load_policy(m2_run())
-    cfg = HandoverConfig(kappa=1.5, terminal=1e-2, arm_terminal=1e-2)
+    cfg = HandoverConfig(kappa=1.5, terminal=1e-2, arm_terminal=1e-2, lag=lag, budget=0.5)
     batch = _heldout_batch(plant)
-    sup = Handover(policy, _regulator(plant, cfg), cfg, len(batch.names))
+    demo_steps = batch.n_steps // 2
+    sup = Handover(policy, _regulator(plant, cfg), cfg, len(batch.names), demo_steps)
+    assert sup.budget_steps == int(np.ceil(0.5 * demo_steps))
     res = simulate(plant, sup, batch)
     A, P = np.asarray(policy.certificate["A_CL"]), policy.P
     for i in range(len(batch.names)):
@@ -103,7 +110,9 @@ def test_switching_rule_on_a_trained_run():
         z = policy.lifted(q[:T], qd[:T])
         zh = np.stack([np.linalg.matrix_power(A, k) @ z[0] for k in range(T)])
         V, Vh = (np.einsum("ti,ij,tj->t", w, P, w) for w in (z, zh))
-        ok = (V <= cfg.kappa * Vh) & (Vh > cfg.terminal * Vh[0]) & (V >= cfg.arm_terminal * Vh[0])
+        Vh_lag = Vh[np.maximum(np.arange(T) - lag, 0)]
+        ok = (V <= cfg.kappa * Vh_lag) & (Vh > cfg.terminal * Vh[0]) & (V >= cfg.arm_terminal * Vh[0])
+        ok &= np.arange(T) < sup.budget_steps
         k = int(sup.handover_step[i])
         end = T if k < 0 else k
         assert ok[:end].all() and (k < 0 or not ok[k])
@@ -144,4 +153,27 @@ def test_handover_makes_a_destabilising_policy_converge_on_the_arm(seed):
     sup = Handover(bad, reg, HandoverConfig(), len(batch.names))
     res = simulate(plant, sup, batch)
     assert (sup.handover_step >= 0).all() and not res.failed.any()
+    assert all(_all_converged(plant, res))
+
+
+def test_budget_is_the_shortest_training_demo_and_ends_every_m2_phase():
+    """load_run's ``demo_steps`` is the shortest demonstration the run trained or validated on (never the
+    held-out one; none for BC); under a budget every row is handed over by ``budget × demo_steps``,
+    even a policy that holds the arm inside the envelope away from the goal."""
+    lr = load_run(m2_run(), demo_dir())
+    data = lr.policy.config["data"]
+    seen = sorted({*data["train_demos"], *data.get("validation", [])})
+    assert not set(seen) & set(data["holdout"])
+    assert lr.demo_steps == min(len(read_demo(demo_dir() / f"demo_{k}.mcap").q) for k in seen)
+    assert load_run(bc_run(), demo_dir()).demo_steps is None
+    plant = lr.plant
+    reg = _regulator(plant)
+    batch = _random_batch(plant, 8, seed=4, seconds=3.0)
+    hold = GoalRegulator(reg.arm, batch.q0[0], 100.0, 20.0)
+    frozen = _Destabilised(lr.policy, reg)
+    frozen.act = hold.act  # keeps every row near its start, far from the goal
+    cfg = HandoverConfig(kappa=1e6, terminal=0.0, budget=0.25)
+    sup = Handover(frozen, reg, cfg, len(batch.names), demo_steps=batch.n_steps)
+    res = simulate(plant, sup, batch)
+    assert (sup.handover_step >= 0).all() and (sup.handover_step <= sup.budget_steps).all()
     assert all(_all_converged(plant, res))

@@ -43,6 +43,8 @@ class LoadedRun:
     demo_dir: Path
     demo_files: dict = field(default_factory=dict)
     """held-out demo k -> (metadata, MJCF) of its file (the expert row rebuilds the expert from them)"""
+    demo_steps: int | None = None
+    """M2: control periods of the shortest demonstration the run trained or validated on (the handover's budget)"""
 
 
 def method_tag(config: dict) -> str:
@@ -96,6 +98,8 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         files[k] = (rec.metadata, rec.mjcf_xml)
     if plant is None:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
+    seen = sorted({*cfg["data"].get("train_demos", []), *cfg["data"].get("validation", [])})
+    steps = _shortest_demo(folder, seen, recorded, actual) if policy.P is not None and seen else None
     return LoadedRun(
         Path(run_dir),
         policy,
@@ -107,7 +111,22 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         int(cfg["hyper"]["seed"]),
         folder,
         files,
+        steps,
     )
+
+
+def _shortest_demo(folder: Path, indices: list[int], recorded: dict, actual: dict) -> int:
+    """Samples (control periods) of the shortest ``demo_<k>.mcap`` in ``folder`` for k in ``indices``,
+    each checked against the SHA-256 the run recorded (else CheckpointError)."""
+    from arm_imitation.data.writer import read_demo
+
+    lengths = []
+    for k in indices:
+        name = f"demo_{k}.mcap"
+        if name not in actual or recorded.get(name) != actual[name]:
+            raise CheckpointError(f"{folder / name} is missing or differs from the file the run trained on")
+        lengths.append(len(read_demo(folder / name).q))
+    return min(lengths)
 
 
 def evaluate_run(
@@ -156,7 +175,7 @@ def _handover_records(lr: LoadedRun, case, batch, label: str, cfg: EvalConfig, e
 
     sup = cfg.supervisor
     regulator = GoalRegulator(lr.plant.rigid_arm(), lr.plant.q_goal, sup.kp, sup.kd)
-    policy = Handover(lr.policy, regulator, sup, len(batch.names))
+    policy = Handover(lr.policy, regulator, sup, len(batch.names), lr.demo_steps)
     supervised = dataclasses.replace(batch, label=handover_label(batch.label))
     res, scores = _scored_rollouts(lr, policy, case, supervised, cfg, observers)
     rows = rollout_records(res, scores, batch, lr, handover_label(label), case)
