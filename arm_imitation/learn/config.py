@@ -113,7 +113,7 @@ class TrainSettings:
         "on-policy aggregation rounds (DAgger) after the first fit (0: none; BC runs them only when the "
         "on-policy episodes feed its imitation, --agg-use both or imit)",
     )
-    round_iters: int = option(300, "Adam iterations of each aggregation round")
+    round_iters: int = option(240, "Adam iterations of each aggregation round")
     agg_perturbed: int = option(2, "aggregation: perturbed starts per training demo and round")
     agg_pushes: int = option(1, "aggregation: pushes per training demo and round (besides the nominal start)")
     agg_use: str = option(
