@@ -15,7 +15,7 @@ from arm_imitation.eval.plant_check import linearise
 from arm_imitation.eval.scenarios import ScenarioConfig, build_batch, demo_case
 from arm_imitation.eval.scoring import Criteria, converged
 from arm_imitation.learn.deploy import load_policy
-from arm_imitation.learn.handover import GoalRegulator, Handover, HandoverConfig
+from arm_imitation.learn.handover import HANDOVER_REASONS, GoalRegulator, Handover, HandoverConfig
 from arm_imitation.sim.engine import RolloutBatch, simulate
 from arm_imitation.sim.plant import Plant
 
@@ -111,11 +111,20 @@ def test_switching_rule_on_a_trained_run(lag):
         zh = np.stack([np.linalg.matrix_power(A, k) @ z[0] for k in range(T)])
         V, Vh = (np.einsum("ti,ij,tj->t", w, P, w) for w in (z, zh))
         Vh_lag = Vh[np.maximum(np.arange(T) - lag, 0)]
-        ok = (V <= cfg.kappa * Vh_lag) & (Vh > cfg.terminal * Vh[0]) & (V >= cfg.arm_terminal * Vh[0])
-        ok &= np.arange(T) < sup.budget_steps
+        tests = np.stack(
+            [
+                V <= cfg.kappa * Vh_lag,
+                Vh > cfg.terminal * Vh[0],
+                V >= cfg.arm_terminal * Vh[0],
+                np.arange(T) < sup.budget_steps,
+            ]
+        )
+        ok = tests.all(0)
         k = int(sup.handover_step[i])
         end = T if k < 0 else k
         assert ok[:end].all() and (k < 0 or not ok[k])
+        first_failed = None if k < 0 else HANDOVER_REASONS[int(np.argmin(tests[:, k]))]
+        assert sup.handover_reason[i] == first_failed
         np.testing.assert_allclose(res.tau_cmd[i, :end], policy.act(q[:end], qd[:end]), rtol=1e-12, atol=1e-12)
         if k >= 0:
             np.testing.assert_allclose(res.tau_cmd[i, k:T], _regulator(plant, cfg).act(q[k:T], qd[k:T]), rtol=1e-12)
@@ -176,4 +185,5 @@ def test_budget_is_the_shortest_training_demo_and_ends_every_m2_phase():
     sup = Handover(frozen, reg, cfg, len(batch.names), demo_steps=batch.n_steps)
     res = simulate(plant, sup, batch)
     assert (sup.handover_step >= 0).all() and (sup.handover_step <= sup.budget_steps).all()
+    assert set(sup.handover_reason) == {"budget"}
     assert all(_all_converged(plant, res))

@@ -61,6 +61,7 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     rows = {line.split()[0]: line for line in proc.stdout.splitlines() if line.startswith(("m2-", "bc ", "expert "))}
     assert {"m2-coupling", "m2-coupling+handover", "bc", "expert"} <= set(rows) and "model nse (plant)" in proc.stdout
     assert "m2-coupling+handover: rollouts handed to the goal regulator: nominal " in proc.stdout
+    assert " (why: " in proc.stdout
     assert "plant cert" in proc.stdout and rows["m2-coupling"].split("|")[-1].strip() != "-"
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
@@ -70,7 +71,8 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
         for rec in recs:
             assert REQUIRED <= set(rec), REQUIRED - set(rec)
         handed = [r["handover_step"] >= 0 for r in recs if r["label"] == "m2-coupling+handover"]
-        assert metrics["aggregate"][scen]["m2-coupling+handover"]["handovers"] == sum(handed)
+        supervised = metrics["aggregate"][scen]["m2-coupling+handover"]
+        assert supervised["handovers"] == sum(handed) == sum(supervised["handover_reasons"].values())
         for label in ("m2-coupling", "m2-coupling+handover", "bc"):
             agg = metrics["aggregate"][scen][label]
             assert agg["n"] == counts[scen]

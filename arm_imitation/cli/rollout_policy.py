@@ -203,7 +203,12 @@ def _print_table(metrics: dict) -> None:
     for label in metrics["policies"]:
         if "handovers" in comparison[scen[0]].get(label, {}):
             handed = ", ".join(f"{s} {comparison[s][label]['handovers']}/{comparison[s][label]['n']}" for s in scen)
-            print(f"{label}: rollouts handed to the goal regulator: {handed}")
+            why: dict[str, int] = {}
+            for s in scen:
+                for reason, count in comparison[s][label].get("handover_reasons", {}).items():
+                    why[reason] = why.get(reason, 0) + count
+            reasons = ", ".join(f"{reason} {count}" for reason, count in why.items()) or "-"
+            print(f"{label}: rollouts handed to the goal regulator: {handed} (why: {reasons})")
     print(
         "cells: converged/n, diverged, median nse_task (failures count as inf); model nse: the model's own "
         "closed loop vs the demo (nse_task), in brackets the plant vs the model (nse_state); mismatch~expert: "

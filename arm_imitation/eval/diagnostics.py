@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from arm_imitation.eval.scoring import Criteria, nse, task_state
+from arm_imitation.learn.handover import HANDOVER_REASONS
 
 FAILURE_CLASSES = ("converged", "diverged", "saturated", "offset_at_rest", "stalled_away", "oscillating")
 STALL_MM = 20.0
@@ -123,13 +124,16 @@ def _median(values) -> float | None:
 def aggregate_diagnostics(records: list[dict], tol_mm: float = 5.0) -> dict:
     """Failure-class counts, model-NSE medians (a missing value counts as inf) and the expert-relative
     end distances (median, and how many end within ``tol_mm`` of the expert) over one group of records;
-    ``handovers``: how many rollouts the handover supervisor handed to the goal regulator."""
+    ``handovers``: how many rollouts the handover supervisor handed to the goal regulator, and
+    ``handover_reasons`` how many for each reason (:data:`~arm_imitation.learn.handover.HANDOVER_REASONS`)."""
     out = {"failure_classes": {c: sum(r.get("failure_class") == c for r in records) for c in FAILURE_CLASSES}}
     for key in ("model_nse_state", "model_nse_task", "model_vs_plant_nse_state"):
         if any(key in r for r in records):
             out[f"{key}_median"] = _median([r.get(key) for r in records])
     if any("handover_step" in r for r in records):
         out["handovers"] = sum(r.get("handover_step", -1) >= 0 for r in records)
+        reasons = [r.get("handover_reason") for r in records]
+        out["handover_reasons"] = {why: reasons.count(why) for why in HANDOVER_REASONS if why in reasons}
     ends = [r.get("end_vs_expert_mm") for r in records if "end_vs_expert_mm" in r]
     if ends:
         out["end_vs_expert_mm_median"] = _median(ends)

@@ -170,7 +170,8 @@ def _scored_rollouts(lr: LoadedRun, policy, case, batch, cfg: EvalConfig, observ
 
 def _handover_records(lr: LoadedRun, case, batch, label: str, cfg: EvalConfig, expert, observers) -> list[dict]:
     """The records of ``batch`` rolled out under the handover supervisor (label ``<label>+handover``,
-    also the observers' policy label), each with its ``handover_step`` (−1: M2 acted throughout)."""
+    also the observers' policy label), each with its ``handover_step`` (−1: M2 acted throughout) and
+    ``handover_reason`` (:data:`~arm_imitation.learn.handover.HANDOVER_REASONS`, None: M2 throughout)."""
     from arm_imitation.learn.handover import GoalRegulator, Handover, handover_label
 
     sup = cfg.supervisor
@@ -179,7 +180,8 @@ def _handover_records(lr: LoadedRun, case, batch, label: str, cfg: EvalConfig, e
     supervised = dataclasses.replace(batch, label=handover_label(batch.label))
     res, scores = _scored_rollouts(lr, policy, case, supervised, cfg, observers)
     rows = rollout_records(res, scores, batch, lr, handover_label(label), case)
-    rows = [{**r, "handover_step": int(k)} for r, k in zip(rows, policy.handover_step)]
+    steps, reasons = policy.handover_step, policy.handover_reason
+    rows = [{**r, "handover_step": int(k), "handover_reason": why} for r, k, why in zip(rows, steps, reasons)]
     return _diagnosed(rows, res, batch, case, lr, cfg, expert)
 
 

@@ -38,6 +38,10 @@ from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.settings import option
 from arm_imitation.task.dynamics import RigidArm
 
+HANDOVER_REASONS = ("envelope", "model_arrived", "arm_arrived", "budget")
+"""Why a row was handed over, in the order the tests are read: V_t > κ V̂_{t−d}; V̂_t ≤ η V̂_0;
+V_t < η_arm V̂_0; t ≥ T_M2."""
+
 
 def handover_label(label: str) -> str:
     """The label of a run's rollouts under the handover supervisor."""
@@ -104,7 +108,8 @@ class Handover:
     """``policy`` (an M2 :class:`~arm_imitation.learn.deploy.Policy`) under the supervisor, for one
     lock-step batch of ``n_rows`` rollouts that all start at the first call; ``demo_steps``: the shortest
     training demonstration in control periods (M2's time is ``config.budget`` times it; None: no limit).
-    ``handover_step`` (n_rows,) is the control step of each row's handover (−1: M2 throughout)."""
+    ``handover_step`` (n_rows,) is the control step of each row's handover (−1: M2 throughout) and
+    ``handover_reason`` (n_rows,) its first failed test, one of :data:`HANDOVER_REASONS` (None: M2 throughout)."""
 
     def __init__(
         self, policy, regulator: GoalRegulator, config: HandoverConfig, n_rows: int, demo_steps: int | None = None
@@ -114,6 +119,7 @@ class Handover:
         self.policy, self.regulator, self.config = policy, regulator, config
         self.A_CL = np.asarray(policy.certificate["A_CL"], dtype=np.float64)
         self.handover_step = np.full(int(n_rows), -1)
+        self.handover_reason: list[str | None] = [None] * int(n_rows)
         use_budget = demo_steps is not None and config.budget > 0
         self.budget_steps = int(np.ceil(config.budget * demo_steps)) if use_budget else None
         self._z = self._v0 = None
@@ -145,11 +151,18 @@ class Handover:
         v_hat, v_lag = self._predicted(rows, z)
         cfg = self.config
         v0 = self._v0[rows]
-        leave = ~(v <= cfg.kappa * v_lag) | (v_hat <= cfg.terminal * v0) | (v < cfg.arm_terminal * v0)
-        if self.budget_steps is not None and self._k >= self.budget_steps:
-            leave[:] = True
-        fresh = rows[leave & (self.handover_step[rows] < 0)]
-        self.handover_step[fresh] = self._k
+        out_of_time = self.budget_steps is not None and self._k >= self.budget_steps
+        failed = np.stack(
+            [
+                ~(v <= cfg.kappa * v_lag),
+                v_hat <= cfg.terminal * v0,
+                v < cfg.arm_terminal * v0,
+                np.full(len(rows), out_of_time),
+            ]
+        )
+        fresh = failed.any(0) & (self.handover_step[rows] < 0)
+        for i, reason in zip(rows[fresh], failed[:, fresh].argmax(0)):
+            self.handover_step[i], self.handover_reason[i] = self._k, HANDOVER_REASONS[reason]
         self._k += 1
         tau = self.policy.act(q, qd)
         handed = self.handover_step[rows] >= 0
