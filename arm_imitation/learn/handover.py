@@ -30,6 +30,7 @@ qd (B, 2) rad/s, torques N·m.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,7 +124,7 @@ class Handover:
         use_budget = demo_steps is not None and config.budget > 0
         self.budget_steps = int(np.ceil(config.budget * demo_steps)) if use_budget else None
         self._z = self._v0 = None
-        self._v_hat: list[np.ndarray] = []
+        self._v_hat: deque[np.ndarray] = deque(maxlen=config.lag + 1)  # V̂_{max(k−d, 0)} .. V̂_k
         self._k = 0
 
     def _predicted(self, rows: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,8 +138,7 @@ class Handover:
         if self._v0 is None:
             self._v0 = v_hat.copy()
         self._v_hat.append(v_hat)
-        lagged = self._v_hat[max(len(self._v_hat) - 1 - self.config.lag, 0)]
-        return v_hat[rows], lagged[rows]
+        return v_hat[rows], self._v_hat[0][rows]
 
     def act_rows(self, rows, q, qd) -> np.ndarray:
         """Torque (n, 2) N·m of the live ``rows`` (n,) (indices into the batch) at q, qd (n, 2)."""
