@@ -144,6 +144,9 @@ class _Destabilised:
     def lyapunov(self, q, qd):
         return self.policy.lyapunov(q, qd)
 
+    def act_lifted(self, q, qd):
+        return self.act(q, qd), self.lifted(q, qd)
+
     def act(self, q, qd):
         gravity = self.regulator.arm.torque(q, qd, np.zeros_like(q), np)
         return 2 * gravity - self.regulator.act(q, qd)

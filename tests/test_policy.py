@@ -80,6 +80,15 @@ def test_goal_is_an_exact_equilibrium_torque(run):
         assert np.allclose(pol.u_eq, pol.config["u_eq"])
 
 
+def test_act_lifted_is_act_and_lifted_in_one_pass(run, data):
+    """The torque and φ(x) of one network pass equal act's and lifted's bit for bit (None for BC)."""
+    pol = load_policy(run[1])
+    q, qd = _states(data)
+    tau, z = pol.act_lifted(q, qd)
+    assert np.array_equal(tau, pol.act(q, qd))
+    assert (z is None) if run[0] == "bc" else np.array_equal(z, pol.lifted(q, qd))
+
+
 def test_lyapunov_value_decreases_along_the_model_closed_loop(run, data):
     name, path = run
     pol = load_policy(path)

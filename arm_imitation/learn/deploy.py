@@ -69,6 +69,11 @@ class Policy:
         """Policy torque tau (B, 2) N·m for joint angles q (B, 2) rad and velocities qd (B, 2) rad/s."""
         return self.torque_from_state(self.state(q, qd))
 
+    def act_lifted(self, q, qd) -> tuple[np.ndarray, np.ndarray | None]:
+        """(tau (B, 2) N·m, z = φ(x_n) (B, N); None for BC) from one pass of the networks."""
+        u_n, z = self._fast(self.state(q, qd) / self.x_scale)
+        return u_n * self.u_scale, z
+
     def lifted(self, q, qd) -> np.ndarray | None:
         """z = φ(x_n) (B, N) for M2; None for BC."""
         if self.method != "m2":

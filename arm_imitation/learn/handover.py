@@ -146,7 +146,7 @@ class Handover:
         q, qd = np.atleast_2d(q), np.atleast_2d(qd)
         if len(rows) != len(q) or (len(rows) and rows.max() >= len(self.handover_step)):
             raise DataShapeError(f"handover: {len(q)} states for rows {rows.tolist()} of {len(self.handover_step)}")
-        z = self.policy.lifted(q, qd)
+        tau, z = self.policy.act_lifted(q, qd)
         v = np.einsum("bi,ij,bj->b", z, self.policy.P, z)
         v_hat, v_lag = self._predicted(rows, z)
         cfg = self.config
@@ -164,7 +164,6 @@ class Handover:
         for i, reason in zip(rows[fresh], failed[:, fresh].argmax(0)):
             self.handover_step[i], self.handover_reason[i] = self._k, HANDOVER_REASONS[reason]
         self._k += 1
-        tau = self.policy.act(q, qd)
         handed = self.handover_step[rows] >= 0
         if handed.any():
             tau[handed] = self.regulator.act(q[handed], qd[handed])
