@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -203,10 +204,9 @@ def _print_table(metrics: dict) -> None:
     for label in metrics["policies"]:
         if "handovers" in comparison[scen[0]].get(label, {}):
             handed = ", ".join(f"{s} {comparison[s][label]['handovers']}/{comparison[s][label]['n']}" for s in scen)
-            why: dict[str, int] = {}
+            why = Counter()
             for s in scen:
-                for reason, count in comparison[s][label].get("handover_reasons", {}).items():
-                    why[reason] = why.get(reason, 0) + count
+                why.update(comparison[s][label].get("handover_reasons", {}))
             reasons = ", ".join(f"{reason} {count}" for reason, count in why.items()) or "-"
             print(f"{label}: rollouts handed to the goal regulator: {handed} (why: {reasons})")
     print(

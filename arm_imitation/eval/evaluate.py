@@ -71,7 +71,6 @@ def demo_folder(config: dict, demos: Path | None) -> Path:
 def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     """Load and cross-check a run (CheckpointError / ConfigError / McapReadError on any mismatch)."""
     from arm_imitation.data.plausibility import check_record
-    from arm_imitation.data.writer import read_demo
     from arm_imitation.learn.dataset import file_hashes
     from arm_imitation.learn.deploy import load_policy
 
@@ -82,24 +81,20 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     actual = {f["name"]: f["sha256"] for f in file_hashes(folder)[0]}
     cases, plant, files = [], None, {}
     for k in cfg["data"]["holdout"]:
-        name = f"demo_{k}.mcap"
-        if name not in actual or recorded.get(name) != actual[name]:
-            raise CheckpointError(
-                f"{folder / name} is missing or differs from the file {run_dir} was trained "
-                "beside (SHA-256 mismatch); pass the --demos folder the run used"
-            )
-        rec = read_demo(folder / name)
+        rec = _recorded_demo(folder, k, recorded, actual, run_dir)
         policy.check_compatible(rec.metadata)
         plant = plant or Plant.from_demo(rec.mjcf_xml, rec.metadata)
         if rec.mjcf_xml != plant.xml:
             raise CheckpointError(f"held-out demos of {run_dir} carry different MJCF models")
-        check_record(rec, plant, str(folder / name))
+        check_record(rec, plant, str(folder / f"demo_{k}.mcap"))
         cases.append(demo_case(k, rec.q, rec.qd, plant))
         files[k] = (rec.metadata, rec.mjcf_xml)
     if plant is None:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
     seen = sorted({*cfg["data"].get("train_demos", []), *cfg["data"].get("validation", [])})
-    steps = _shortest_demo(folder, seen, recorded, actual) if policy.P is not None and seen else None
+    steps = None  # the handover's budget: the shortest demonstration the run trained or validated on
+    if policy.P is not None and seen:
+        steps = min(len(_recorded_demo(folder, k, recorded, actual, run_dir).q) for k in seen)
     return LoadedRun(
         Path(run_dir),
         policy,
@@ -115,18 +110,18 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
     )
 
 
-def _shortest_demo(folder: Path, indices: list[int], recorded: dict, actual: dict) -> int:
-    """Samples (control periods) of the shortest ``demo_<k>.mcap`` in ``folder`` for k in ``indices``,
-    each checked against the SHA-256 the run recorded (else CheckpointError)."""
+def _recorded_demo(folder: Path, k: int, recorded: dict, actual: dict, run_dir: Path):
+    """``folder/demo_<k>.mcap`` read, once its SHA-256 (``actual``: name -> digest) is the one the run
+    recorded (``recorded``); else CheckpointError."""
     from arm_imitation.data.writer import read_demo
 
-    lengths = []
-    for k in indices:
-        name = f"demo_{k}.mcap"
-        if name not in actual or recorded.get(name) != actual[name]:
-            raise CheckpointError(f"{folder / name} is missing or differs from the file the run trained on")
-        lengths.append(len(read_demo(folder / name).q))
-    return min(lengths)
+    name = f"demo_{k}.mcap"
+    if name not in actual or recorded.get(name) != actual[name]:
+        raise CheckpointError(
+            f"{folder / name} is missing or differs from the file {run_dir} was trained "
+            "beside (SHA-256 mismatch); pass the --demos folder the run used"
+        )
+    return read_demo(folder / name)
 
 
 def evaluate_run(
