@@ -54,3 +54,12 @@ def test_repeated_list_options_accumulate():
 def test_bench_policy_help_is_help():
     out = subprocess.run([sys.executable, str(TOOLS / "bench_policy.py"), "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "usage:" in out.stdout and "RUN_DIR" in out.stdout
+
+
+def test_optional_numbers_take_none_on_the_command_line():
+    parser = train_policy.build_parser()
+    args = parser.parse_args(["--val-demo", "none", "--s-max", "none"])
+    assert args.val_demo is None and args.s_max is None
+    assert parser.parse_args(["--val-demo", "3"]).val_demo == 3
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--val-demo", "2.5"])

@@ -149,7 +149,7 @@ def test_trained_computed_torque_policy_commands_the_acceleration_mujoco_execute
         np.testing.assert_allclose(data.qacc, a_cmd[i], rtol=1e-9, atol=1e-9)
 
 
-def test_settings_refuse_computed_torque_with_task_state_or_bound():
+def test_settings_refuse_computed_torque_and_plant_terms_the_closed_form_arm_cannot_serve():
     from arm_imitation.learn.config import TrainSettings
 
     with pytest.raises(ConfigError, match="alpha_dynamics none with state task"):
@@ -161,6 +161,9 @@ def test_settings_refuse_computed_torque_with_task_state_or_bound():
     for bad in ({"method": "bc"}, {"state": "task", "alpha_dynamics": "none"}):
         with pytest.raises(ConfigError, match="c_plant"):
             TrainSettings(demo_dir="d", c_plant=1.0, **bad)
+    TrainSettings(demo_dir="d", method="bc", c_plant_sim=1.0)  # the simulation term serves any policy kind
+    with pytest.raises(ConfigError, match="c_plant_sim"):
+        TrainSettings(demo_dir="d", c_plant_sim=1.0, state="task", alpha_dynamics="none")
 
 
 def test_plant_step_works_in_normalised_units_and_clips_to_the_actuator_limits():
@@ -192,3 +195,34 @@ def test_tube_states_are_a_seeded_subset_of_the_valid_states_optionally_jittered
     assert torch.equal(tube_states(batch, 10_000, seed=3)[0, :, 0], X[0, 0, ::2, 0])  # at most every valid one
     j = tube_states(batch, 100, seed=3, jitter=0.5)
     assert abs(float((j - a).std()) - 0.5) < 0.1 and torch.equal(j, tube_states(batch, 100, seed=3, jitter=0.5))
+
+
+def test_plant_simulation_loss_is_zero_on_the_policy_own_closed_loop_and_differentiable():
+    from arm_imitation.learn.plant_loss import PlantStep, plant_sim_loss
+
+    plant = Plant.build()
+    q_goal, xs, us = np.array([0.3, 1.2]), np.array([0.5, 0.8, 2.0, 3.0]), np.array([4.0, 1.5])
+    step = PlantStep(plant.rigid_arm(), q_goal, xs, us, plant.torque_limits, plant.control_period, substeps=3)
+    gain = torch.tensor([[-0.8, 0.1, -0.5, 0.0], [0.2, -0.6, 0.0, -0.4]], dtype=torch.float64, requires_grad=True)
+    torque = lambda x: x @ gain.T  # noqa: E731  (normalised torque of a linear state feedback)
+    rng = np.random.default_rng(5)
+    x = torch.from_numpy(rng.normal(0, 0.3, (2, 4)))  # two episodes of 9 samples, end to end with a separator
+    path = [x]
+    with torch.no_grad():
+        for _ in range(8):
+            path.append(step(path[-1], torque(path[-1])))
+    X = torch.cat([torch.stack(path, 1)[0], torch.zeros(1, 4), torch.stack(path, 1)[1]])[None]  # (1, 19, 4)
+    idx = torch.tensor([[0, 1, 2, 3], [4, 5, 6, 7], [10, 11, 12, 13], [15, 16, 17, 18]])
+    assert float(plant_sim_loss(torque, step, X, idx).detach()) < 1e-24
+    assert plant_sim_loss(torque, step, X, idx[:0]).tolist() == [0.0]
+    X_off = X + 0.01 * torch.from_numpy(rng.normal(size=X.shape))
+    loss = plant_sim_loss(torque, step, X_off, idx)
+    (grad,) = torch.autograd.grad(loss.sum(), gain)
+    d, eps = torch.zeros_like(gain), 1e-6
+    d[0, 2] = eps
+    with torch.no_grad():
+        up = plant_sim_loss(lambda x: x @ (gain + d).T, step, X_off, idx)
+        down = plant_sim_loss(lambda x: x @ (gain - d).T, step, X_off, idx)
+    assert float(loss.detach()) > 0 and abs(float((up - down) / (2 * eps)) - float(grad[0, 2])) < 1e-6 * max(
+        1.0, abs(float(grad[0, 2]))
+    )

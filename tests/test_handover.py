@@ -176,7 +176,8 @@ def test_budget_is_the_shortest_training_demo_and_ends_every_m2_phase():
     data = lr.policy.config["data"]
     seen = sorted({*data["train_demos"], *data.get("validation", [])})
     assert not set(seen) & set(data["holdout"])
-    assert lr.demo_steps == min(len(read_demo(demo_dir() / f"demo_{k}.mcap").q) for k in seen)
+    lengths = {str(k): len(read_demo(demo_dir() / f"demo_{k}.mcap").q) for k in seen}
+    assert data["demo_steps"] == lengths and lr.demo_steps == min(lengths.values())  # stored at training
     assert load_run(bc_run(), demo_dir()).demo_steps is None
     plant = lr.plant
     reg = _regulator(plant)

@@ -75,6 +75,12 @@ def test_batch_masks_follow_the_episode_kinds():
     assert set(b["cl_win_idx"][:, 0].tolist()) == {starts[0], starts[0] + 5, starts[2], starts[2] + 5}
     for row in b["id_win_idx"]:  # every identification window stays inside one episode
         assert b["mask"][0, row].all() and (np.diff(row) == 1).all()
+    sim = masked_batch(eps, NORM, BatchConfig(cl_mask="all", sim_windows=(4, 3)))["sim_win_idx"]
+    want = [
+        s + j for s, e in zip(starts, eps) if e["kind"] in ("clean", "perturb") for j in range(0, len(e["x"]) - 4, 3)
+    ]
+    assert sim[:, 0].tolist() == want and (sim == sim[:, :1] + np.arange(5)).all()  # expert-torque episodes only
+    assert b["sim_win_idx"].shape == (0, 1)
     every = masked_batch(eps, NORM, BatchConfig(cl_mask="all"))
     assert every["cl"][0].sum() == every["ident"][0].sum()
     recorded = [{**e, "tag": t} for e, t in zip(eps[:3], ("clean", "noise0", "goal1"))]

@@ -43,13 +43,18 @@ def _default_text(f: dataclasses.Field, flags: tuple[str, ...], is_bool: bool) -
     return f" (default: {value})"
 
 
-def _number_or_none(text: str) -> float | None:
-    if text.lower() == "none":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number or 'none', got {text!r}") from None
+def _or_none(base: type):
+    """argparse type of an optional int or float field: the number, or None for 'none'."""
+
+    def parse(text: str):
+        if text.lower() == "none":
+            return None
+        try:
+            return base(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {base.__name__} or 'none', got {text!r}") from None
+
+    return parse
 
 
 _METAVARS = {int: "N", float: "X", Path: "PATH", str: "TEXT"}
@@ -66,15 +71,15 @@ def _argument(hint, f: dataclasses.Field, flags: tuple[str, ...]) -> dict:
     item = typing.get_args(base)[0] if typing.get_origin(base) is tuple else base
     metavar = meta.get("metavar") or _METAVARS.get(item)
     if metavar and meta.get("choices") is None and base is not bool:
-        kw["metavar"] = f"{metavar}|none" if optional and base is float else metavar
+        kw["metavar"] = f"{metavar}|none" if optional and base in (int, float) else metavar
     if base is bool:
         kw["action"] = argparse.BooleanOptionalAction
     elif typing.get_origin(base) is tuple and Ellipsis not in typing.get_args(base):
         kw.update(nargs=len(typing.get_args(base)), type=typing.get_args(base)[0])  # a fixed-size tuple
     elif typing.get_origin(base) is tuple:
         kw.update(action="append", type=typing.get_args(base)[0])
-    elif optional and base is float:
-        kw["type"] = _number_or_none
+    elif optional and base in (int, float):
+        kw["type"] = _or_none(base)
     else:
         kw["type"] = base
     if meta.get("choices") is not None:

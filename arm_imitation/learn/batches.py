@@ -25,7 +25,10 @@ An episode may switch its identification / imitation use off with ``use_ident`` 
 False. Layout: the episodes end to end in one row with a masked separator sample between two
 (as ``dataset.padded``). ``cl_win_idx`` / ``cl_win_mask`` (W, L): window w starts at sample
 j·step (j < n_starts) of a closed-loop episode and runs to its end (M1's default windows);
-``id_win_idx`` (W', H+1): identification windows of H transitions, one every ``id_stride`` samples.
+``id_win_idx`` (W', H+1): identification windows of H transitions, one every ``id_stride`` samples;
+``sim_win_idx`` (W'', H_s+1): plant simulation windows of H_s transitions, one every ``sim_stride``
+samples of an episode whose applied torque is the label (whatever ``cl_mask``: their recorded path is
+the expert's closed loop, the target of the plant simulation term).
 """
 
 from __future__ import annotations
@@ -60,19 +63,24 @@ def episode_kind(e: dict) -> str:
 class BatchConfig:
     """cl_mask: "label" (closed-loop terms only where the applied torque is the label) or "all";
     cl_windows: (n_starts, step) of the closed-loop windows; id_horizon: H of the identification
-    windows (0: none); id_stride: samples between identification windows."""
+    windows (0: none); id_stride: samples between identification windows; sim_windows: (H_s, stride)
+    of the plant simulation windows (H_s = 0: none)."""
 
     cl_mask: str = "label"
     cl_windows: tuple[int, int] = (2, 5)
     id_horizon: int = 0
     id_stride: int = 2
+    sim_windows: tuple[int, int] = (0, 5)
 
     def __post_init__(self) -> None:
         if self.cl_mask not in CL_MASKS:
             raise ConfigError(f"unknown cl_mask {self.cl_mask!r}; valid: {list(CL_MASKS)}")
         n, step = self.cl_windows
-        if n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1:
-            raise ConfigError(f"need cl_windows >= (1, 1), id_horizon >= 0, id_stride >= 1; got {self}")
+        bad = n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1
+        if bad or self.sim_windows[0] < 0 or self.sim_windows[1] < 1:
+            raise ConfigError(
+                f"need cl_windows >= (1, 1), id_horizon >= 0, id_stride >= 1, sim_windows >= (0, 1); got {self}"
+            )
 
 
 def _windows(rows: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +105,8 @@ def _fill(out: dict, s: int, e: dict, norm, closed: bool, labelled: bool) -> Non
 
 def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -> dict[str, np.ndarray]:
     """Normalised batch: X (1, T, n), U, U_label (1, T, m), mask, ident, cl, labelled (1, T) bool
-    (ident / cl mark transition t -> t+1), cl_win_idx / cl_win_mask (W, L), id_win_idx (W', H+1)."""
+    (ident / cl mark transition t -> t+1), cl_win_idx / cl_win_mask (W, L), id_win_idx (W', H+1),
+    sim_win_idx (W'', H_s+1)."""
     if not episodes:
         raise ConfigError("no training episodes")
     lens = [len(e["x"]) for e in episodes]
@@ -105,8 +114,8 @@ def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -
     T, n, m = int(sum(lens) + len(lens) - 1), episodes[0]["x"].shape[1], episodes[0]["u"].shape[1]
     out = {k: np.zeros((1, T, d)) for k, d in (("X", n), ("U", m), ("U_label", m))}
     out.update({k: np.zeros((1, T), dtype=bool) for k in ("mask", "ident", "cl", "labelled")})
-    cl_rows, id_rows = [], []
-    (n_starts, step), H = cfg.cl_windows, cfg.id_horizon
+    cl_rows, id_rows, sim_rows = [], [], []
+    (n_starts, step), H, (H_s, sim_stride) = cfg.cl_windows, cfg.id_horizon, cfg.sim_windows
     for s, e, L in zip(starts, episodes, lens):
         kind = episode_kind(e)
         closed = kind in LABEL_IS_APPLIED or cfg.cl_mask == "all"
@@ -115,14 +124,19 @@ def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -
             cl_rows += [(int(s) + j * step, L - j * step) for j in range(n_starts) if j * step < L - 1]
         if H and e.get("use_ident", True):
             id_rows += [int(s) + j for j in range(0, L - H, cfg.id_stride)]
+        if H_s and kind in LABEL_IS_APPLIED:
+            sim_rows += [int(s) + j for j in range(0, L - H_s, sim_stride)]
     out["cl_win_idx"], out["cl_win_mask"] = _windows(cl_rows)
-    out["id_win_idx"] = (
-        np.asarray(id_rows)[:, None] + np.arange(H + 1) if id_rows else np.zeros((0, H + 1), dtype=np.int64)
-    )
+    out["id_win_idx"], out["sim_win_idx"] = _fixed_windows(id_rows, H), _fixed_windows(sim_rows, H_s)
     return out
 
 
-WINDOW_KEYS = ("cl_win_idx", "cl_win_mask", "id_win_idx")
+def _fixed_windows(starts: list[int], H: int) -> np.ndarray:
+    """(W, H+1) sample indices of windows of H transitions from each start ((0, H+1) without starts)."""
+    return np.asarray(starts)[:, None] + np.arange(H + 1) if starts else np.zeros((0, H + 1), dtype=np.int64)
+
+
+WINDOW_KEYS = ("cl_win_idx", "cl_win_mask", "id_win_idx", "sim_win_idx")
 
 
 def to_torch(batch: dict[str, np.ndarray], n_models: int) -> dict:

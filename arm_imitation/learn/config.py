@@ -33,6 +33,8 @@ LR_SCHEDULES = ("constant", "cosine")
 GAIN_WHERE = ("all", "rest")
 ALPHA_DYNAMICS = ("none", "computed_torque")
 
+LOSS_WEIGHTS = ("c1", "c2", "c3", "c4", "c_cl_ms", "c_id_ms", "c_gain", "c_plant", "c_plant_sim")
+
 if TYPE_CHECKING:
     from arm_imitation.learn.dataset import DemoData
 
@@ -58,7 +60,11 @@ class TrainSettings:
     holdout: tuple[int, ...] | None = option(
         None, "demo index kept out of training (repeatable; default: the highest index)", metavar="K"
     )
-    max_iters: int = option(600, "full-batch Adam iterations of the first fit", flag=("--max-iters", "--epochs"))
+    max_iters: int | None = option(
+        None,
+        "full-batch Adam iterations of the first fit ('none': 400 for m2, 600 for bc)",
+        flag=("--max-iters", "--epochs"),
+    )
     lr: float = option(1e-2, "Adam step size (after the warm-up)")
     patience: int = option(200, "early stop after this many non-improving iterations (0: never)")
     min_delta: float = option(1e-3, "relative improvement of the best loss that resets the patience")
@@ -113,7 +119,7 @@ class TrainSettings:
         "on-policy aggregation rounds (DAgger) after the first fit (0: none; BC runs them only when the "
         "on-policy episodes feed its imitation, --agg-use both or imit)",
     )
-    round_iters: int = option(240, "Adam iterations of each aggregation round")
+    round_iters: int | None = option(None, "Adam iterations of each aggregation round ('none': 160 for m2, 240 for bc)")
     agg_perturbed: int = option(2, "aggregation: perturbed starts per training demo and round")
     agg_pushes: int = option(1, "aggregation: pushes per training demo and round (besides the nominal start)")
     agg_use: str = option(
@@ -142,6 +148,15 @@ class TrainSettings:
         "dynamics over one control period (0: none)",
     )
     plant_samples: int = option(256, "states of the training batch at which the plant closed-loop term is taken")
+    c_plant_sim: float | None = option(
+        None,
+        "weight of the plant simulation term: the arm's closed-form closed loop under the policy, "
+        "SIM_HORIZON control periods from recorded states, against the recorded trajectory (0: none; "
+        "'none': 1 for m2 in the joint state, else 0)",
+    )
+    sim_horizon: int = option(5, "control periods of each plant simulation window")
+    sim_stride: int = option(5, "samples between the starts of two plant simulation windows")
+    sim_substeps: int = option(2, "semi-implicit Euler steps per control period in the plant simulation term")
     plant_jitter: float = option(0.0, "std of the noise moving the plant term's states (normalised units; 0: none)")
     val_demo: int | None = option(
         -1,
@@ -155,9 +170,12 @@ class TrainSettings:
 
     def __post_init__(self) -> None:
         check_choices(self)
-        c = (self.c1, self.c2, self.c3, self.c4, self.c_cl_ms, self.c_id_ms, self.c_gain, self.c_plant)
+        for name, value in method_defaults(self.method, self.state).items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        c = tuple(getattr(self, name) for name in LOSS_WEIGHTS)
         if min(c) < 0:
-            raise ConfigError(f"loss weights c1..c4, c_cl_ms, c_id_ms, c_gain, c_plant must be >= 0, got {c}")
+            raise ConfigError(f"loss weights {', '.join(LOSS_WEIGHTS)} must be >= 0, got {c}")
         if self.s_max is not None and not self.s_max > 0:
             raise ConfigError(f"s_max must be > 0 (or None for an unbounded s), got {self.s_max}")
         if self.n_z < 4 or self.threads < 1:
@@ -187,6 +205,14 @@ class TrainSettings:
         return f"{shape}_{tag}_s{self.seed}"
 
 
+def method_defaults(method: str, state: str) -> dict:
+    """The values that fields left None take: M2's shorter schedule with the plant simulation term
+    (chosen on validation shapes, docs/method.md), BC's longer one without it."""
+    if method == "m2":
+        return {"max_iters": 400, "round_iters": 160, "c_plant_sim": 1.0 if state == "joint" else 0.0}
+    return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0}
+
+
 _FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
 EXTENDED_FIELDS = tuple(_FIELDS[_FIELDS.index("stop_after") + 1 :])
 """The closed-loop imitation options (declared after ``stop_after``), stored in config.json["training"]."""
@@ -195,7 +221,8 @@ EXTENDED_FIELDS = tuple(_FIELDS[_FIELDS.index("stop_after") + 1 :])
 def _check_counts(s: TrainSettings) -> None:
     """ConfigError naming every closed-loop imitation option outside its range."""
     at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
-    at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "val_every", "val_patience")
+    at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
+    at_least_one += ("sim_substeps", "val_every", "val_patience")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
     at_least_zero += ("val_pushes",)
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
@@ -206,6 +233,8 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
+    if s.c_plant_sim > 0 and s.state != "joint":
+        bad += ["state joint with c_plant_sim > 0 (the closed-form arm is in joints)"]
     if s.c_plant > 0 and (s.method != "m2" or s.state != "joint"):
         bad += ["method m2 with state joint for c_plant > 0 (the closed-form arm is in joints)"]
     if s.method == "m2" and s.alpha_dynamics != "none":

@@ -232,6 +232,16 @@ def _scales(t: Transitions) -> Normalizer:
     return Normalizer(xs, us)
 
 
+def demo_steps(data: DemoData, demo_dir: Path, validation: tuple[int, ...] = ()) -> dict[str, int]:
+    """{"k": samples} of each clean training demo and of each ``validation`` demo (read from
+    ``demo_dir``): the demonstrations a run has seen, stored in config.json for the handover's budget."""
+    from arm_imitation.data.writer import read_demo
+
+    steps = {str(e["demo"]): len(e["x"]) for e in data.train_episodes if e["clean"]}
+    steps.update({str(k): len(read_demo(Path(demo_dir) / f"demo_{k}.mcap").q) for k in validation})
+    return dict(sorted(steps.items(), key=lambda kv: int(kv[0])))
+
+
 def file_hashes(demo_dir: Path) -> tuple[list[dict], str]:
     """SHA-256 of every demo file (sorted by name) and one fingerprint over all of them."""
     files = sorted(Path(demo_dir).glob("*.mcap"))

@@ -1,7 +1,8 @@
-"""Plant closed-loop consistency (M2, joint state): the arm's next state under the policy, lifted,
-against the model's closed loop, on states where the policy goes.
+"""Plant closed-loop terms (joint state): what the arm does under the policy, differentiably.
 
-    J_plant = mean_i |φ(f(x_i, π(x_i))) − A_CL φ(x_i)|²      (normalised units)
+    J_plant     = mean_i |φ(f(x_i, π(x_i))) − A_CL φ(x_i)|²               (M2; normalised units)
+    J_plant_sim = mean_w mean_{t=1..H} |x̂_{w,t} − x̃_{s_w+t}|²,  x̂_{w,0} = x̃_{s_w},
+                  x̂_{w,t+1} = f(x̂_{w,t}, π(x̂_{w,t}))                     (any policy kind)
 
 f is one control period of the arm's closed-form rigid-body dynamics
 (:meth:`arm_imitation.task.dynamics.RigidArm.step`, semi-implicit Euler) under the policy's torque
@@ -11,6 +12,11 @@ episodes, and the on-policy and rest episodes once they join), optionally jitter
 terms ask A_CL to follow the demonstrations and (A, B) to explain recorded transitions; this one
 asks that A_CL be what the arm does under the policy, the one-step statement that the plant section
 of the certificate checks on the MuJoCo arm (:mod:`arm_imitation.eval.plant_certificate`).
+
+J_plant_sim is the multi-step statement about imitation: from recorded states of the episodes whose
+applied torque is the expert's (``sim_win_idx`` of :func:`arm_imitation.learn.batches.masked_batch`),
+the arm's closed loop under the policy for H control periods should follow the recorded path. The
+paper's terms and J_plant speak of the model; this one speaks of the arm where the demonstrations go.
 """
 
 from __future__ import annotations
@@ -41,10 +47,11 @@ class PlantStep:
     substeps: int = 5
 
     @classmethod
-    def of(cls, plant, norm, q_goal) -> PlantStep:
+    def of(cls, plant, norm, q_goal, substeps: int = 5) -> PlantStep:
         """The step of a :class:`~arm_imitation.sim.plant.Plant` with a Normalizer's scales."""
         q_goal = np.asarray(q_goal, dtype=np.float64)
-        return cls(plant.rigid_arm(), q_goal, norm.x_scale, norm.u_scale, plant.torque_limits, plant.control_period)
+        limits, period = plant.torque_limits, plant.control_period
+        return cls(plant.rigid_arm(), q_goal, norm.x_scale, norm.u_scale, limits, period, substeps)
 
     def __call__(self, x_n: torch.Tensor, u_n: torch.Tensor) -> torch.Tensor:
         """x⁺_n (..., 4) after one period from x_n (..., 4) under the normalised torque u_n (..., 2)."""
@@ -76,3 +83,17 @@ def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
     X_next = step(X, model.alpha(X, apply_matrix(K, Z)))
     err = model.encode(X_next) - apply_matrix(A_cl, Z)
     return (err**2).sum(-1).mean(-1)
+
+
+def plant_sim_loss(policy_torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(E,) J_plant_sim of the module docstring: ``policy_torque`` maps x_n (E, W, 4) to u_n (E, W, 2);
+    X (E, T, 4) the batch's normalised states; idx (W, H+1) window sample indices (0 without windows)."""
+    H = idx.shape[1] - 1
+    if idx.shape[0] == 0 or H < 1:
+        return torch.zeros(X.shape[0], dtype=X.dtype)
+    x = X[:, idx[:, 0]]
+    total = torch.zeros(X.shape[0], dtype=X.dtype)
+    for j in range(1, H + 1):
+        x = step(x, policy_torque(x))
+        total = total + ((x - X[:, idx[:, j]]) ** 2).sum(-1).mean(-1)
+    return total / H

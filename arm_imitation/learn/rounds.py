@@ -117,7 +117,7 @@ class RoundsTrainer:
         self.gains = self._gain_targets()
         self.log: list[dict] = []
         self.batch = self._batch()
-        self.plant_step = self._plant_step()
+        self.plant_steps = self._plant_steps()
         self.setup_s = time.perf_counter() - t0
 
     def _sides(self):
@@ -167,16 +167,21 @@ class RoundsTrainer:
         E = self.config["model"]["n_models"]
         return {k: torch.from_numpy(v).expand(E, *v.shape) for k, v in gt.items()}
 
-    def _plant_step(self):
+    def _plant_steps(self) -> dict:
+        """The closed-form arm steps of the plant terms that are on: one control period ("plant") and
+        the simulation term's ("plant_sim", its own Euler steps per period)."""
         from arm_imitation.learn.plant_loss import PlantStep
 
-        return PlantStep.of(self.plant, self.data.norm, self.data.plant_facts["q_goal"]) if self.s.c_plant > 0 else None
+        s, q_goal = self.s, self.data.plant_facts["q_goal"]
+        steps = {"plant": (s.c_plant, 5), "plant_sim": (s.c_plant_sim, s.sim_substeps)}
+        return {k: PlantStep.of(self.plant, self.data.norm, q_goal, n) for k, (c, n) in steps.items() if c > 0}
 
     def _batch(self) -> dict:
         s = self.s
         multi_id = s.loss_identification != "one_step"
+        sim = (s.sim_horizon if s.c_plant_sim > 0 else 0, s.sim_stride)
         cfg = BatchConfig(
-            s.cl_mask, (s.cl_window_starts, s.cl_window_step), s.id_horizon if multi_id else 0, s.id_stride
+            s.cl_mask, (s.cl_window_starts, s.cl_window_step), s.id_horizon if multi_id else 0, s.id_stride, sim
         )
         return to_torch(masked_batch(self.episodes, self.data.norm, cfg), self.config["model"]["n_models"])
 
@@ -187,19 +192,9 @@ class RoundsTrainer:
     def _loss(self):
         from arm_imitation.koopman.multistep import StepLosses
 
-        s, kind, model = self.s, self.kind, self.model
+        s = self.s
         losses = StepLosses(s.loss_closed_loop, s.loss_identification, s.c_cl_ms, s.c_id_ms) if self.m2 else None
-        base = kind.loss_fn(model, self.batch, losses)
-        extra = {}
-        if self.gains is not None:
-            from arm_imitation.learn.gain_labels import gain_loss
-
-            extra["gain"] = (s.c_gain, lambda: gain_loss(lambda x: kind.policy_torque(model, x), self.gains))
-        if self.plant_step is not None:
-            from arm_imitation.learn.plant_loss import plant_loss, tube_states
-
-            X = tube_states(self.batch, s.plant_samples, s.seed, s.plant_jitter)
-            extra["plant"] = (s.c_plant, lambda: plant_loss(model, self.plant_step, X))
+        base, extra = self.kind.loss_fn(self.model, self.batch, losses), self._extra_terms()
         if not extra:
             return base
 
@@ -211,6 +206,25 @@ class RoundsTrainer:
             return terms
 
         return with_extra
+
+    def _extra_terms(self) -> dict:
+        """{name: (weight, term)} of the terms beyond the policy kind's loss, on the current batch."""
+        from arm_imitation.learn import plant_loss
+
+        s, kind, model, b = self.s, self.kind, self.model, self.batch
+        torque = lambda x: kind.policy_torque(model, x)  # noqa: E731
+        extra = {}
+        if self.gains is not None:
+            from arm_imitation.learn.gain_labels import gain_loss
+
+            extra["gain"] = (s.c_gain, lambda: gain_loss(torque, self.gains))
+        if s.c_plant > 0:
+            X = plant_loss.tube_states(b, s.plant_samples, s.seed, s.plant_jitter)
+            extra["plant"] = (s.c_plant, lambda: plant_loss.plant_loss(model, self.plant_steps["plant"], X))
+        if s.c_plant_sim > 0:
+            step, X, idx = self.plant_steps["plant_sim"], b["X"][:, 0], b["sim_win_idx"]
+            extra["plant_sim"] = (s.c_plant_sim, lambda: plant_loss.plant_sim_loss(torque, step, X, idx))
+        return extra
 
     def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:
         """The settings' loop config for round r (iterations begin..end−1), with its schedule and the check."""

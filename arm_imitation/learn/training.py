@@ -33,7 +33,7 @@ from arm_imitation.learn.checkpoint import (
     save_resume,
 )
 from arm_imitation.learn.config import TrainSettings, make_run_config, resume_key
-from arm_imitation.learn.dataset import DatasetConfig, file_hashes, load_dataset, padded
+from arm_imitation.learn.dataset import DatasetConfig, demo_steps, file_hashes, load_dataset, padded
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
 from arm_imitation.paths import check_output_dir, check_slug, inside
@@ -124,6 +124,7 @@ def train(
         config = make_run_config(settings, data)
         if validation:
             config["data"]["holdout"], config["data"]["validation"] = list(test), list(validation)
+        config["data"]["demo_steps"] = demo_steps(data, Path(settings.demo_dir), validation)
         return _train_into(commit, dataclasses.replace(settings, out=out), config, data, resume, flag, t0)
 
 
