@@ -32,10 +32,11 @@ from arm_imitation.learn.checkpoint import (
     save_policy,
     save_resume,
 )
-from arm_imitation.learn.config import TrainSettings, make_run_config, resume_key
+from arm_imitation.learn.config import TrainSettings
 from arm_imitation.learn.dataset import DatasetConfig, demo_steps, file_hashes, load_dataset, padded
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
+from arm_imitation.learn.run_config import make_run_config, resume_key
 from arm_imitation.paths import check_output_dir, check_slug, inside
 from arm_imitation.rundir import RunCommit
 from arm_imitation.settings import settings_to_dict
