@@ -93,10 +93,12 @@ def load_run(run_dir: Path, demos: Path | None) -> LoadedRun:
         raise CheckpointError(f"{run_dir} has no held-out demos to evaluate (config data.holdout is empty)")
     seen = sorted({*cfg["data"].get("train_demos", []), *cfg["data"].get("validation", [])})
     steps = None  # the handover's budget: the shortest demonstration the run trained or validated on
-    stored = cfg["data"].get("demo_steps")  # written at training (runs of older versions: read the files)
     if policy.P is not None and seen:
-        read = lambda k: len(_recorded_demo(folder, k, recorded, actual, run_dir).q)  # noqa: E731
-        steps = min(int(stored[str(k)]) if stored else read(k) for k in seen)
+        stored = cfg["data"].get("demo_steps")  # written at training (runs of older versions: read the files)
+        if stored:
+            steps = min(int(stored[str(k)]) for k in seen)
+        else:
+            steps = min(len(_recorded_demo(folder, k, recorded, actual, run_dir).q) for k in seen)
     return LoadedRun(
         Path(run_dir),
         policy,

@@ -173,7 +173,7 @@ class RoundsTrainer:
         from arm_imitation.learn.plant_loss import PlantStep
 
         s, q_goal = self.s, self.data.plant_facts["q_goal"]
-        steps = {"plant": (s.c_plant, 5), "plant_sim": (s.c_plant_sim, s.sim_substeps)}
+        steps = {"plant": (s.c_plant, PlantStep.substeps), "plant_sim": (s.c_plant_sim, s.sim_substeps)}
         return {k: PlantStep.of(self.plant, self.data.norm, q_goal, n) for k, (c, n) in steps.items() if c > 0}
 
     def _batch(self) -> dict:
