@@ -2,18 +2,21 @@
 the multi-step closed-loop / identification losses against hand-rolled loops, the round schedule and
 the loop's check hook."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 import torch
 
+from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.alpha import Alpha, AlphaConfig
 from arm_imitation.koopman.fit import LoopConfig, LoopState, run
 from arm_imitation.koopman.m2 import M2, M2Config
 from arm_imitation.koopman.multistep import StepLosses, closed_loop_windows, identification_windows, loss_terms
 from arm_imitation.koopman.nets import make_generators
-from arm_imitation.learn.batches import BatchConfig, masked_batch, to_torch
+from arm_imitation.learn.batches import BatchConfig, lead_length, masked_batch, to_torch
+from arm_imitation.learn.config import TrainSettings
 from arm_imitation.learn.dataset import Normalizer
 
 U_MAX = (2.5, 1.2)
@@ -87,6 +90,32 @@ def test_batch_masks_follow_the_episode_kinds():
     for e in recorded:
         e.pop("kind")
     assert masked_batch(recorded, NORM)["cl"][0].sum() == len(eps[0]["x"]) - 1 + len(eps[2]["x"]) - 1
+
+
+def test_the_lead_of_a_recorded_episode_leaves_only_the_closed_loop_imitation_and_simulation_terms():
+    """A demo that holds its start for 4 samples: with lead_tol its first 3 samples (whose transitions
+    do not move the state) leave cl / labelled / the window starts, not ident / mask; kinds outside
+    LEAD_KINDS (here dagger) and lead_tol 0 keep everything."""
+    rng = np.random.default_rng(5)
+    eps = _episodes(rng, kinds=("clean", "dagger"))
+    for e in eps:
+        e["x"][1:4] = e["x"][0] + 1e-4 * rng.normal(size=(3, 4))
+        e["x"][4:] += 1.0  # far from the start from sample 4 on
+    assert [lead_length(e["x"], 0.01) for e in eps] == [3, 3] and lead_length(eps[0]["x"], 0.0) == 0
+    assert lead_length(np.zeros((6, 4)), 0.01) == 6 and lead_length(eps[0]["x"][3:], 0.01) == 0
+    cfg = BatchConfig(cl_mask="all", cl_windows=(2, 5), id_horizon=4, id_stride=3, sim_windows=(4, 3))
+    keep = masked_batch(eps, NORM, cfg)
+    cut = masked_batch(eps, NORM, dataclasses.replace(cfg, lead_tol=0.01))
+    s1 = len(eps[0]["x"]) + 1
+    assert not cut["cl"][0, :3].any() and not cut["labelled"][0, :3].any() and cut["labelled"][0, 3]
+    assert (cut["cl"][0, 3:] == keep["cl"][0, 3:]).all() and (cut["labelled"][0, 3:] == keep["labelled"][0, 3:]).all()
+    for k in ("ident", "mask", "id_win_idx"):
+        assert (cut[k] == keep[k]).all()
+    assert cut["cl_win_idx"][:, 0].tolist() == [3, 8, s1, s1 + 5]  # the dagger episode keeps its windows
+    assert cut["sim_win_idx"][:, 0].tolist() == list(range(3, len(eps[0]["x"]) - 4, 3))
+    for bad in (lambda: BatchConfig(lead_tol=-0.1), lambda: TrainSettings(demo_dir="d", lead_tol=float("nan"))):
+        with pytest.raises(ConfigError, match="lead_tol >= 0"):
+            bad()
 
 
 def _model(E=2):

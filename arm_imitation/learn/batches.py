@@ -29,6 +29,14 @@ j·step (j < n_starts) of a closed-loop episode and runs to its end (M1's defaul
 ``sim_win_idx`` (W'', H_s+1): plant simulation windows of H_s transitions, one every ``sim_stride``
 samples of an episode whose applied torque is the label (whatever ``cl_mask``: their recorded path is
 the expert's closed loop, the target of the plant simulation term).
+
+A recorded demonstration starts at rest and its reference eases in, so its first samples repeat the
+start state while the expert's torque changes with time: a state-feedback policy that imitates them
+holds the arm there. With ``lead_tol`` > 0 the *lead* of every recorded episode (kinds in
+:data:`LEAD_KINDS`), its samples before the normalised state first moves by more than ``lead_tol``
+(∞-norm) from its first sample (:func:`lead_length`), is left out of the closed-loop, imitation and
+simulation terms; the
+identification and reconstruction terms keep it (what the arm does there is still physics).
 """
 
 from __future__ import annotations
@@ -43,6 +51,8 @@ from arm_imitation.errors import ConfigError
 KINDS = ("clean", "perturb", "goal", "noise", "dagger", "recovery", "rest")
 LABEL_IS_APPLIED = ("clean", "perturb", "goal", "recovery")
 UNLABELLED = ("rest",)
+LEAD_KINDS = ("clean", "perturb", "noise")
+"""Recorded episodes, each starting at rest: the kinds whose lead ``lead_tol`` may leave out."""
 CL_MASKS = ("label", "all")
 
 
@@ -64,22 +74,26 @@ class BatchConfig:
     """cl_mask: "label" (closed-loop terms only where the applied torque is the label) or "all";
     cl_windows: (n_starts, step) of the closed-loop windows; id_horizon: H of the identification
     windows (0: none); id_stride: samples between identification windows; sim_windows: (H_s, stride)
-    of the plant simulation windows (H_s = 0: none)."""
+    of the plant simulation windows (H_s = 0: none); lead_tol: see the module docstring (0: keep the
+    leads)."""
 
     cl_mask: str = "label"
     cl_windows: tuple[int, int] = (2, 5)
     id_horizon: int = 0
     id_stride: int = 2
     sim_windows: tuple[int, int] = (0, 5)
+    lead_tol: float = 0.0
 
     def __post_init__(self) -> None:
         if self.cl_mask not in CL_MASKS:
             raise ConfigError(f"unknown cl_mask {self.cl_mask!r}; valid: {list(CL_MASKS)}")
         n, step = self.cl_windows
         bad = n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1
+        bad = bad or not self.lead_tol >= 0
         if bad or self.sim_windows[0] < 0 or self.sim_windows[1] < 1:
             raise ConfigError(
-                f"need cl_windows >= (1, 1), id_horizon >= 0, id_stride >= 1, sim_windows >= (0, 1); got {self}"
+                f"need cl_windows >= (1, 1), id_horizon >= 0, id_stride >= 1, sim_windows >= (0, 1), "
+                f"lead_tol >= 0; got {self}"
             )
 
 
@@ -92,15 +106,25 @@ def _windows(rows: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     return idx, np.stack([ar < n for _, n in rows])
 
 
-def _fill(out: dict, s: int, e: dict, norm, closed: bool, labelled: bool) -> None:
+def lead_length(x_n: np.ndarray, tol: float) -> int:
+    """The lead of the normalised states x_n (T, n): the samples t whose transition t -> t+1 leaves the
+    state within ``tol`` (∞-norm) of x_n[0]; the sample whose transition first moves it further stays.
+    T if no sample is further; 0 when tol is 0."""
+    if tol <= 0:
+        return 0
+    moved = np.abs(x_n - x_n[0]).max(axis=1) > tol
+    return max(int(np.argmax(moved)) - 1, 0) if moved.any() else len(x_n)
+
+
+def _fill(out: dict, s: int, e: dict, norm, closed: bool, labelled: bool, lead: int) -> None:
     L = len(e["x"])
     out["X"][0, s : s + L] = e["x"] / norm.x_scale
     out["U"][0, s : s + L] = e["u"] / norm.u_scale
     out["U_label"][0, s : s + L] = e["u_expert"] / norm.u_scale
     out["mask"][0, s : s + L] = True
     out["ident"][0, s : s + L - 1] = bool(e.get("use_ident", True))
-    out["cl"][0, s : s + L - 1] = closed
-    out["labelled"][0, s : s + L] = labelled
+    out["cl"][0, s + lead : s + L - 1] = closed
+    out["labelled"][0, s + lead : s + L] = labelled
 
 
 def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -> dict[str, np.ndarray]:
@@ -119,13 +143,14 @@ def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -
     for s, e, L in zip(starts, episodes, lens):
         kind = episode_kind(e)
         closed = kind in LABEL_IS_APPLIED or cfg.cl_mask == "all"
-        _fill(out, int(s), e, norm, closed, kind not in UNLABELLED and bool(e.get("use_label", True)))
+        a = lead_length(e["x"] / norm.x_scale, cfg.lead_tol) if kind in LEAD_KINDS else 0
+        _fill(out, int(s), e, norm, closed, kind not in UNLABELLED and bool(e.get("use_label", True)), a)
         if closed:
-            cl_rows += [(int(s) + j * step, L - j * step) for j in range(n_starts) if j * step < L - 1]
+            cl_rows += [(int(s) + j, L - j) for j in range(a, a + n_starts * step, step) if j < L - 1]
         if H and e.get("use_ident", True):
             id_rows += [int(s) + j for j in range(0, L - H, cfg.id_stride)]
         if H_s and kind in LABEL_IS_APPLIED:
-            sim_rows += [int(s) + j for j in range(0, L - H_s, sim_stride)]
+            sim_rows += [int(s) + j for j in range(a, L - H_s, sim_stride)]
     out["cl_win_idx"], out["cl_win_mask"] = _windows(cl_rows)
     out["id_win_idx"], out["sim_win_idx"] = _fixed_windows(id_rows, H), _fixed_windows(sim_rows, H_s)
     return out

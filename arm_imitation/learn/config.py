@@ -88,6 +88,11 @@ class TrainSettings:
         "the expert's label ('label': not the torque-noise, on-policy or rest episodes)",
         choices=CL_MASKS,
     )
+    lead_tol: float = option(
+        0.0,
+        "leave each recorded episode's first samples, before its normalised state moves by more than this "
+        "from its start, out of the closed-loop, imitation and plant simulation terms (0: keep them)",
+    )
     alpha_bound: bool = option(
         False, "M2: bounded α, u = u_max tanh(w / u_max): the policy's torque inside the actuator limits"
     )
@@ -218,6 +223,7 @@ def _check_counts(s: TrainSettings) -> None:
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
     bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
     bad += ["plant_jitter >= 0"] if not s.plant_jitter >= 0 else []
+    bad += ["lead_tol >= 0"] if not s.lead_tol >= 0 else []
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []

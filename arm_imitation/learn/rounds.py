@@ -178,10 +178,13 @@ class RoundsTrainer:
 
     def _batch(self) -> dict:
         s = self.s
-        multi_id = s.loss_identification != "one_step"
-        sim = (s.sim_horizon if s.c_plant_sim > 0 else 0, s.sim_stride)
         cfg = BatchConfig(
-            s.cl_mask, (s.cl_window_starts, s.cl_window_step), s.id_horizon if multi_id else 0, s.id_stride, sim
+            cl_mask=s.cl_mask,
+            cl_windows=(s.cl_window_starts, s.cl_window_step),
+            id_horizon=s.id_horizon if s.loss_identification != "one_step" else 0,
+            id_stride=s.id_stride,
+            sim_windows=(s.sim_horizon if s.c_plant_sim > 0 else 0, s.sim_stride),
+            lead_tol=s.lead_tol,
         )
         return to_torch(masked_batch(self.episodes, self.data.norm, cfg), self.config["model"]["n_models"])
 

@@ -48,6 +48,7 @@ PAPER_RECIPE: dict = {
     "c_gain": 0.0,
     "c_plant": 0.0,
     "c_plant_sim": 0.0,
+    "lead_tol": 0.0,
     "val_demo": None,
 }
 """The paper's training as TrainSettings fields (one-step losses on every episode, constant-lr Adam
