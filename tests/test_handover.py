@@ -4,6 +4,8 @@ policy that destabilises it."""
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 from rollout_fixtures import bc_run, demo_dir, heldout_record, m2_run, table_plant
@@ -14,6 +16,7 @@ from arm_imitation.eval.evaluate import load_run
 from arm_imitation.eval.plant_check import linearise
 from arm_imitation.eval.scenarios import ScenarioConfig, build_batch, demo_case
 from arm_imitation.eval.scoring import Criteria, converged
+from arm_imitation.learn.checkpoint import load_policy_files, save_policy
 from arm_imitation.learn.deploy import load_policy
 from arm_imitation.learn.handover import HANDOVER_REASONS, GoalRegulator, Handover, HandoverConfig
 from arm_imitation.sim.engine import RolloutBatch, simulate
@@ -166,6 +169,16 @@ def test_handover_makes_a_destabilising_policy_converge_on_the_arm(seed):
     res = simulate(plant, sup, batch)
     assert (sup.handover_step >= 0).all() and not res.failed.any()
     assert all(_all_converged(plant, res))
+
+
+def test_a_run_without_stored_demo_lengths_gets_its_budget_from_the_demo_files(tmp_path):
+    """Runs written before config.json stored the seen demos' lengths: load_run reads those demos'
+    files (checked against the recorded SHA-256) and finds the same budget."""
+    config, tensors = load_policy_files(m2_run())
+    del config["data"]["demo_steps"]
+    save_policy(tmp_path, tensors, config)
+    shutil.copy(m2_run() / "certificate.json", tmp_path / "certificate.json")
+    assert load_run(tmp_path, demo_dir()).demo_steps == load_run(m2_run(), demo_dir()).demo_steps
 
 
 def test_budget_is_the_shortest_training_demo_and_ends_every_m2_phase():
