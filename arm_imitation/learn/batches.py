@@ -35,8 +35,8 @@ start state while the expert's torque changes with time: a state-feedback policy
 holds the arm there. With ``lead_tol`` > 0 the *lead* of every recorded episode (kinds in
 :data:`LEAD_KINDS`), its samples before the normalised state first moves by more than ``lead_tol``
 (∞-norm) from its first sample (:func:`lead_length`), is left out of the closed-loop, imitation and
-simulation terms; the
-identification and reconstruction terms keep it (what the arm does there is still physics).
+simulation terms; the identification and reconstruction terms keep it (what the arm does there is
+still physics).
 """
 
 from __future__ import annotations
