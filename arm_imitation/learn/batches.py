@@ -88,8 +88,7 @@ class BatchConfig:
         if self.cl_mask not in CL_MASKS:
             raise ConfigError(f"unknown cl_mask {self.cl_mask!r}; valid: {list(CL_MASKS)}")
         n, step = self.cl_windows
-        bad = n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1
-        bad = bad or not self.lead_tol >= 0
+        bad = n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1 or not self.lead_tol >= 0
         if bad or self.sim_windows[0] < 0 or self.sim_windows[1] < 1:
             raise ConfigError(
                 f"need cl_windows >= (1, 1), id_horizon >= 0, id_stride >= 1, sim_windows >= (0, 1), "
@@ -143,7 +142,7 @@ def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -
     for s, e, L in zip(starts, episodes, lens):
         kind = episode_kind(e)
         closed = kind in LABEL_IS_APPLIED or cfg.cl_mask == "all"
-        a = lead_length(e["x"] / norm.x_scale, cfg.lead_tol) if kind in LEAD_KINDS else 0
+        a = lead_length(e["x"] / norm.x_scale, cfg.lead_tol) if cfg.lead_tol > 0 and kind in LEAD_KINDS else 0
         _fill(out, int(s), e, norm, closed, kind not in UNLABELLED and bool(e.get("use_label", True)), a)
         if closed:
             cl_rows += [(int(s) + j, L - j) for j in range(a, a + n_starts * step, step) if j < L - 1]
