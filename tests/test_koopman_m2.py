@@ -178,3 +178,23 @@ def test_config_validation():
             _cfg(**bad)
     cfg = _cfg(alpha=dict(kind="linear"))
     assert isinstance(cfg.alpha, AlphaConfig) and cfg.alpha.kind == "linear"
+
+
+def test_policy_fn_is_the_policy_with_K_computed_once():
+    """Over a 3-step closed loop x <- x + 0.1 u(x), the function from policy_fn (K once) gives the same
+    torques and the same parameter gradients as calling policy (K per call)."""
+    X = _data(E=2, B=4, T=1)[0][:, :, 0]
+    grads = []
+    for once in (True, False):
+        m = M2(_cfg())
+        f = m.policy_fn() if once else m.policy
+        x, total = X, 0.0
+        for _ in range(3):
+            u = f(x)
+            total = total + (u**2).sum()
+            x = x + 0.1 * torch.cat([u, u], -1)
+        total.backward()
+        grads.append([p.grad.clone() for p in m.parameters() if p.grad is not None])
+    assert len(grads[0]) == len(grads[1]) > 0
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, rtol=1e-11, atol=1e-14)

@@ -118,6 +118,28 @@ def test_the_lead_of_a_recorded_episode_leaves_only_the_closed_loop_imitation_an
             bad()
 
 
+def test_a_departing_lead_keeps_its_samples_labelled_with_the_first_moving_torque():
+    """lead_label depart: the lead's samples stay in the imitation terms, each labelled with the torque
+    of sample 3 (the first whose transition moves); the closed-loop terms still leave them out, the
+    episode's other samples and the applied torque keep their values, and unknown modes are refused."""
+    rng = np.random.default_rng(6)
+    eps = _episodes(rng, kinds=("clean",))
+    e = eps[0]
+    e["x"][1:4] = e["x"][0] + 1e-4 * rng.normal(size=(3, 4))
+    e["x"][4:] += 1.0
+    cfg = BatchConfig(lead_tol=0.01)
+    drop, depart = masked_batch(eps, NORM, cfg), masked_batch(eps, NORM, dataclasses.replace(cfg, lead_label="depart"))
+    assert depart["labelled"][0, : len(e["x"])].all() and not drop["labelled"][0, :3].any()
+    np.testing.assert_array_equal(depart["U_label"][0, :3], np.repeat(drop["U_label"][0, 3:4], 3, axis=0))
+    for k in ("cl", "U", "X", "ident"):
+        np.testing.assert_array_equal(depart[k], drop[k])
+    np.testing.assert_array_equal(depart["U_label"][0, 3:], drop["U_label"][0, 3:])
+    with pytest.raises(ConfigError, match="lead_label"):
+        BatchConfig(lead_label="hold")
+    with pytest.raises(ConfigError, match="lead_label"):
+        TrainSettings(demo_dir="d", lead_label="hold")
+
+
 def _model(E=2):
     cfg = M2Config(n_models=E, n_x=4, n_u=2, n_z=8, hidden=(16,), c4=1.0, reduction="mean", seed=3,
                    alpha=AlphaConfig(kind="coupling", hidden=(8,)))  # fmt: skip

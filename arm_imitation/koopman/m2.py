@@ -113,8 +113,13 @@ class M2(LiftedModel):
 
     def policy(self, x: torch.Tensor) -> torch.Tensor:
         """Deployed torque u = α(x, K φ(x)): (E, ..., n_x) -> (E, ..., m)."""
+        return self.policy_fn()(x)
+
+    def policy_fn(self):
+        """:meth:`policy` as a function of x with K computed once (the current parameters): for the
+        many calls of a closed-loop rollout, differentiable in every parameter."""
         K = self.matrices()[2]
-        return self.alpha(x, apply_matrix(K, self.encode(x)))
+        return lambda x: self.alpha(x, apply_matrix(K, self.encode(x)))
 
     def simulate(self, x0: torch.Tensor, T: int) -> torch.Tensor:
         """Model closed loop x_t = φ_L(A_CL^t φ(x0)), t = 0..T-1: x0 (E, B, n_x) -> (E, B, T, n_x)."""

@@ -36,7 +36,9 @@ holds the arm there. With ``lead_tol`` > 0 the *lead* of every recorded episode 
 :data:`LEAD_KINDS`), its samples before the normalised state first moves by more than ``lead_tol``
 (∞-norm) from its first sample (:func:`lead_length`), is left out of the closed-loop, imitation and
 simulation terms; the identification and reconstruction terms keep it (what the arm does there is
-still physics).
+still physics). With ``lead_label`` "depart" the imitation terms keep the lead, labelled with the
+torque of the episode's first moving sample: at its resting start the policy is taught the torque
+with which the expert leaves it.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ UNLABELLED = ("rest",)
 LEAD_KINDS = ("clean", "perturb", "noise")
 """Recorded episodes, each starting at rest: the kinds whose lead ``lead_tol`` may leave out."""
 CL_MASKS = ("label", "all")
+LEAD_LABELS = ("drop", "depart")
 
 
 def episode_kind(e: dict) -> str:
@@ -74,8 +77,8 @@ class BatchConfig:
     """cl_mask: "label" (closed-loop terms only where the applied torque is the label) or "all";
     cl_windows: (n_starts, step) of the closed-loop windows; id_horizon: H of the identification
     windows (0: none); id_stride: samples between identification windows; sim_windows: (H_s, stride)
-    of the plant simulation windows (H_s = 0: none); lead_tol: see the module docstring (0: keep the
-    leads)."""
+    of the plant simulation windows (H_s = 0: none); lead_tol, lead_label: see the module docstring
+    (lead_tol 0: keep the leads)."""
 
     cl_mask: str = "label"
     cl_windows: tuple[int, int] = (2, 5)
@@ -83,10 +86,13 @@ class BatchConfig:
     id_stride: int = 2
     sim_windows: tuple[int, int] = (0, 5)
     lead_tol: float = 0.0
+    lead_label: str = "drop"
 
     def __post_init__(self) -> None:
         if self.cl_mask not in CL_MASKS:
             raise ConfigError(f"unknown cl_mask {self.cl_mask!r}; valid: {list(CL_MASKS)}")
+        if self.lead_label not in LEAD_LABELS:
+            raise ConfigError(f"unknown lead_label {self.lead_label!r}; valid: {list(LEAD_LABELS)}")
         n, step = self.cl_windows
         bad = n < 1 or step < 1 or self.id_horizon < 0 or self.id_stride < 1 or not self.lead_tol >= 0
         if bad or self.sim_windows[0] < 0 or self.sim_windows[1] < 1:
@@ -143,7 +149,10 @@ def masked_batch(episodes: list[dict], norm, cfg: BatchConfig = BatchConfig()) -
         kind = episode_kind(e)
         closed = kind in LABEL_IS_APPLIED or cfg.cl_mask == "all"
         a = lead_length(e["x"] / norm.x_scale, cfg.lead_tol) if cfg.lead_tol > 0 and kind in LEAD_KINDS else 0
-        _fill(out, int(s), e, norm, closed, kind not in UNLABELLED and bool(e.get("use_label", True)), a)
+        labelled = kind not in UNLABELLED and bool(e.get("use_label", True))
+        _fill(out, int(s), e, norm, closed, labelled, a)
+        if a and labelled and cfg.lead_label == "depart" and a < L:
+            out["U_label"][0, s : s + a], out["labelled"][0, s : s + a] = out["U_label"][0, s + a], True
         if closed:
             cl_rows += [(int(s) + j, L - j) for j in range(a, a + n_starts * step, step) if j < L - 1]
         if H and e.get("use_ident", True):

@@ -18,6 +18,7 @@ S_MODES = ("normalized", "free")
 INITS = ("ls", "random")
 STEP_MODES = ("one_step", "multi_step", "both")  # = koopman.multistep.STEP_MODES (not imported: no torch here)
 CL_MASKS = ("all", "label")
+LEAD_LABELS = ("drop", "depart")  # = learn.batches.LEAD_LABELS
 AGG_USES = ("both", "ident", "imit")
 AGG_LABELS = ("time", "phase")
 LR_SCHEDULES = ("constant", "cosine")
@@ -92,6 +93,12 @@ class TrainSettings:
         0.0,
         "leave each recorded episode's first samples, before its normalised state moves by more than this "
         "from its start, out of the closed-loop, imitation and plant simulation terms (0: keep them)",
+    )
+    lead_label: str = option(
+        "drop",
+        "with LEAD_TOL > 0, the imitation terms leave the lead out, or keep it labelled with the torque "
+        "of the episode's first moving sample ('depart')",
+        choices=LEAD_LABELS,
     )
     alpha_bound: bool = option(
         False, "M2: bounded α, u = u_max tanh(w / u_max): the policy's torque inside the actuator limits"

@@ -113,6 +113,13 @@ class Policy:
             raise CheckpointError("policy was trained on another plant/shape: " + "; ".join(bad))
 
 
+def numpy_policy(config: dict, model):
+    """The deployed numpy Policy of the model being trained (no certificate; for rollouts on the arm)."""
+    from arm_imitation.learn import policies
+
+    return Policy(config, policies.kind(config["method"]).fast_policy(config, model))
+
+
 def load_policy(run_dir: str | Path, expected: dict | None = None, verify: bool = True) -> Policy:
     """Load a run directory written by train-policy.
 

@@ -85,8 +85,8 @@ def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
     return (err**2).sum(-1).mean(-1)
 
 
-def plant_sim_loss(policy_torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """(E,) J_plant_sim of the module docstring: ``policy_torque`` maps x_n (E, W, 4) to u_n (E, W, 2);
+def plant_sim_loss(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(E,) J_plant_sim of the module docstring: ``torque`` maps x_n (E, W, 4) to u_n (E, W, 2);
     X (E, T, 4) the batch's normalised states; idx (W, H+1) window sample indices (0 without windows)."""
     H = idx.shape[1] - 1
     if idx.shape[0] == 0 or H < 1:
@@ -94,6 +94,6 @@ def plant_sim_loss(policy_torque, step: PlantStep, X: torch.Tensor, idx: torch.T
     x = X[:, idx[:, 0]]
     total = torch.zeros(X.shape[0], dtype=X.dtype)
     for j in range(1, H + 1):
-        x = step(x, policy_torque(x))
+        x = step(x, torque(x))
         total = total + ((x - X[:, idx[:, j]]) ** 2).sum(-1).mean(-1)
     return total / H

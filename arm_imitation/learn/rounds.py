@@ -28,11 +28,11 @@ Not resumable (``--resume`` is refused); deterministic for a fixed thread count.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -41,6 +41,10 @@ from arm_imitation.koopman.fit import LoopConfig, LoopState, run, warmup_cosine
 from arm_imitation.learn import policies
 from arm_imitation.learn.batches import BatchConfig, masked_batch, to_torch
 from arm_imitation.learn.config import TrainSettings
+from arm_imitation.learn.deploy import numpy_policy
+
+if TYPE_CHECKING:
+    from arm_imitation.learn.validation import Selection
 
 
 def split_demos(settings: TrainSettings) -> tuple[tuple[int, ...], tuple[int, ...]]:
@@ -67,40 +71,6 @@ def round_schedule(settings: TrainSettings, r: int, begin: int, end: int):
     hi, lo = (1.0 if r == 0 else settings.round_lr_ratio), settings.lr_final_ratio
     warm = settings.warmup if r == 0 else 0
     return lambda step: hi * warmup_cosine(step - begin, end - begin, warm, lo / hi)
-
-
-def numpy_policy(config: dict, model):
-    """The deployed numpy Policy of the model being trained (no certificate; for rollouts on the arm)."""
-    from arm_imitation.learn.deploy import Policy
-
-    return Policy(config, policies.kind(config["method"]).fast_policy(config, model))
-
-
-class Selection:
-    """LoopConfig.check of the validation: scores the current policy, keeps the best parameters and
-    stops a round after ``patience`` checks without improvement."""
-
-    def __init__(self, validator, config: dict, model, patience: int) -> None:
-        self.validator, self.config, self.model, self.patience = validator, config, model, patience
-        self.best, self.state, self.where, self.bad, self.round = math.inf, None, None, 0, 0
-        self.history: list[dict] = []
-
-    def start_round(self, r: int) -> None:
-        self.round, self.bad = r, 0
-
-    def __call__(self, state: LoopState) -> bool:
-        sc = self.validator.score(numpy_policy(self.config, self.model))
-        self.history.append({"round": self.round, "step": state.step, **sc})
-        if sc["score"] < self.best:
-            self.best, self.bad, self.where = sc["score"], 0, {"round": self.round, "step": state.step}
-            self.state = copy.deepcopy(self.model.state_dict())
-        else:
-            self.bad += 1
-        return self.bad >= self.patience
-
-    def restore(self) -> None:
-        if self.state is not None:
-            self.model.load_state_dict(self.state)
 
 
 class RoundsTrainer:
@@ -147,7 +117,7 @@ class RoundsTrainer:
             return None
         from arm_imitation.data.writer import read_demo
         from arm_imitation.eval.scenarios import demo_case
-        from arm_imitation.learn.validation import ValidationConfig, Validator
+        from arm_imitation.learn.validation import Selection, ValidationConfig, Validator
 
         recs = {k: read_demo(Path(self.s.demo_dir) / f"demo_{k}.mcap") for k in val}
         cases = [demo_case(k, r.q, r.qd, self.plant) for k, r in recs.items()]
@@ -185,6 +155,7 @@ class RoundsTrainer:
             id_stride=s.id_stride,
             sim_windows=(s.sim_horizon if s.c_plant_sim > 0 else 0, s.sim_stride),
             lead_tol=s.lead_tol,
+            lead_label=s.lead_label,
         )
         return to_torch(masked_batch(self.episodes, self.data.norm, cfg), self.config["model"]["n_models"])
 
@@ -202,31 +173,31 @@ class RoundsTrainer:
             return base
 
         def with_extra() -> dict:
-            terms = base()
+            terms, torque = base(), self.kind.torque_fn(self.model)
             for name, (weight, term) in extra.items():
-                terms[name] = term()
+                terms[name] = term(torque)
                 terms["total"] = terms["total"] + weight * terms[name]
             return terms
 
         return with_extra
 
     def _extra_terms(self) -> dict:
-        """{name: (weight, term)} of the terms beyond the policy kind's loss, on the current batch."""
+        """{name: (weight, term)} of the terms beyond the policy kind's loss on the current batch; a term
+        maps the policy's current torque function (``torque_fn``) to its value (E,)."""
         from arm_imitation.learn import plant_loss
 
-        s, kind, model, b = self.s, self.kind, self.model, self.batch
-        torque = lambda x: kind.policy_torque(model, x)  # noqa: E731
+        s, model, b = self.s, self.model, self.batch
         extra = {}
         if self.gains is not None:
             from arm_imitation.learn.gain_labels import gain_loss
 
-            extra["gain"] = (s.c_gain, lambda: gain_loss(torque, self.gains))
+            extra["gain"] = (s.c_gain, lambda torque: gain_loss(torque, self.gains))
         if s.c_plant > 0:
             X = plant_loss.tube_states(b, s.plant_samples, s.seed, s.plant_jitter)
-            extra["plant"] = (s.c_plant, lambda: plant_loss.plant_loss(model, self.plant_steps["plant"], X))
+            extra["plant"] = (s.c_plant, lambda _: plant_loss.plant_loss(model, self.plant_steps["plant"], X))
         if s.c_plant_sim > 0:
             step, X, idx = self.plant_steps["plant_sim"], b["X"][:, 0], b["sim_win_idx"]
-            extra["plant_sim"] = (s.c_plant_sim, lambda: plant_loss.plant_sim_loss(torque, step, X, idx))
+            extra["plant_sim"] = (s.c_plant_sim, lambda torque: plant_loss.plant_sim_loss(torque, step, X, idx))
         return extra
 
     def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:

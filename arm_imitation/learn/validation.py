@@ -15,7 +15,10 @@ after ``patience`` checks without improvement (:mod:`arm_imitation.learn.rounds`
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +26,9 @@ from arm_imitation.errors import ConfigError
 from arm_imitation.eval.scenarios import DemoCase, ScenarioConfig, build_batch
 from arm_imitation.eval.scoring import Criteria, converged, nse, task_state
 from arm_imitation.sim.engine import EngineConfig, simulate
+
+if TYPE_CHECKING:
+    from arm_imitation.koopman.fit import LoopState
 
 
 def resolve_validation(val_demo: int | None, present: list[int], test: tuple[int, ...]) -> tuple[int, ...]:
@@ -91,3 +97,32 @@ class Validator:
         nse_nom, miss = float(np.median(nses)), 1.0 - float(np.mean(conv))
         score = min(nse_nom, self.cfg.cap) + self.cfg.miss_penalty * miss
         return {"score": score, "nse_task": nse_nom, "converged_frac": 1.0 - miss, "n_rollouts": len(conv)}
+
+
+class Selection:
+    """LoopConfig.check of the validation: scores the current policy, keeps the best parameters and
+    stops a round after ``patience`` checks without improvement."""
+
+    def __init__(self, validator, config: dict, model, patience: int) -> None:
+        self.validator, self.config, self.model, self.patience = validator, config, model, patience
+        self.best, self.state, self.where, self.bad, self.round = math.inf, None, None, 0, 0
+        self.history: list[dict] = []
+
+    def start_round(self, r: int) -> None:
+        self.round, self.bad = r, 0
+
+    def __call__(self, state: LoopState) -> bool:
+        from arm_imitation.learn.deploy import numpy_policy
+
+        sc = self.validator.score(numpy_policy(self.config, self.model))
+        self.history.append({"round": self.round, "step": state.step, **sc})
+        if sc["score"] < self.best:
+            self.best, self.bad, self.where = sc["score"], 0, {"round": self.round, "step": state.step}
+            self.state = copy.deepcopy(self.model.state_dict())
+        else:
+            self.bad += 1
+        return self.bad >= self.patience
+
+    def restore(self) -> None:
+        if self.state is not None:
+            self.model.load_state_dict(self.state)

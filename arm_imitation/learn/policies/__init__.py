@@ -8,8 +8,9 @@ u_n = u / u_scale):
 * ``loss_fn(model, batch, losses=None) -> () -> {term: (E,)}``: the training loss on a padded batch
   from :func:`expand`, or on a masked batch (``learn.batches``) with M2's step losses ``losses``;
 * ``init_from_data(model, batch)``: a data-driven start (may do nothing);
-* ``policy_torque(model, x_n (E, P, n_x)) -> u_n (E, P, m)``: the deployed torque, differentiable;
-  ``torch_policy``: the same without gradients;
+* ``torque_fn(model) -> f``: the deployed torque ``f(x_n (E, P, n_x)) -> u_n (E, P, m)``,
+  differentiable, with what does not depend on the state computed once for the current parameters;
+  ``torch_policy(model, x_n)``: the same torque without gradients;
 * ``closed_loop(model, x0_n (B, n_x), T) -> (B, T, n_x) or None``: the model's own closed-loop
   prediction (None where the policy has no model of its dynamics);
 * ``fast_policy(config, model) -> f``: the same torque in numpy, ``f(x_n (B, n_x)) -> (u_n, z or None)``,

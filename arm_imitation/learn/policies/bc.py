@@ -93,15 +93,15 @@ def init_from_data(model: BC, batch: dict[str, torch.Tensor]) -> None:
     """BC starts from its seeded random weights."""
 
 
-def policy_torque(model: BC, x_n: torch.Tensor) -> torch.Tensor:
-    """u_n (E, P, m) from x_n (E, P, n_x), differentiable in the parameters."""
-    return model.torque(x_n)
+def torque_fn(model: BC):
+    """x_n (E, P, n_x) -> u_n (E, P, m), differentiable in the parameters."""
+    return model.torque
 
 
 @torch.no_grad()
 def torch_policy(model: BC, x_n: torch.Tensor) -> torch.Tensor:
     """u_n (E, P, m) from x_n (E, P, n_x)."""
-    return policy_torque(model, x_n)
+    return model.torque(x_n)
 
 
 def closed_loop(model: BC, x0_n: np.ndarray, T: int) -> None:

@@ -71,15 +71,16 @@ def loss_fn(model: M2, batch: dict[str, torch.Tensor], losses=None):
     return lambda: loss_terms(model, batch, losses)
 
 
-def policy_torque(model: M2, x_n: torch.Tensor) -> torch.Tensor:
-    """u_n = α(x_n, K φ(x_n)): (E, P, n_x) -> (E, P, m), differentiable in the parameters."""
-    return model.policy(x_n)
+def torque_fn(model: M2):
+    """x_n (E, P, n_x) -> u_n = α(x_n, K φ(x_n)) (E, P, m), differentiable in the parameters, with K
+    computed once (call it again after a parameter update)."""
+    return model.policy_fn()
 
 
 @torch.no_grad()
 def torch_policy(model: M2, x_n: torch.Tensor) -> torch.Tensor:
     """u_n = α(x_n, K φ(x_n)): (E, P, n_x) -> (E, P, m)."""
-    return policy_torque(model, x_n)
+    return model.policy(x_n)
 
 
 @torch.no_grad()
