@@ -56,6 +56,13 @@ def test_bench_policy_help_is_help():
     assert out.returncode == 0 and "usage:" in out.stdout and "RUN_DIR" in out.stdout
 
 
+def test_bench_plant_sim_prints_both_timings_and_their_ratio():
+    cmd = [sys.executable, str(TOOLS / "bench_plant_sim.py"), "--windows", "3", "--horizon", "2", "--reps", "1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "K per control period" in out.stdout and "K once per pass" in out.stdout and "x faster" in out.stdout
+
+
 def test_optional_numbers_take_none_on_the_command_line():
     parser = train_policy.build_parser()
     args = parser.parse_args(["--val-demo", "none", "--s-max", "none"])
