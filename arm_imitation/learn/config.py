@@ -77,7 +77,7 @@ class TrainSettings:
         "M2 (A, B) identification: the paper's one-step J_SE', multi-step windows under the executed torques, or both",
         choices=STEP_MODES,
     )
-    c_cl_ms: float = option(1.0, "weight of the multi-step closed-loop term (times c2)")
+    c_cl_ms: float = option(2.0, "weight of the multi-step closed-loop term (times c2)")
     c_id_ms: float = option(1.0, "weight of the multi-step identification term (times c1)")
     cl_window_starts: int = option(2, "multi-step closed-loop windows per episode (starts 0, step, 2·step, ...)")
     cl_window_step: int = option(5, "samples between the starts of two closed-loop windows")
