@@ -20,6 +20,7 @@ import time
 
 import mujoco
 import numpy as np
+from timing import best_per_call
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -105,14 +106,7 @@ _VISUAL = ("mat_", "name_", "names_map", "geom_matid", "site_matid")
 
 
 def best_ms(fn, reps: int) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(3):
-        t = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        best = min(best, (time.perf_counter() - t) / reps)
-    return 1e3 * best
+    return 1e3 * best_per_call(fn, reps, repeats=3)
 
 
 def main(argv: list[str] | None = None) -> int:

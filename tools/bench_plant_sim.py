@@ -14,21 +14,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
 import torch
-
-
-def best_ms(fn, reps: int) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(5):
-        t = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        best = min(best, (time.perf_counter() - t) / reps)
-    return 1e3 * best
+from timing import best_per_call
 
 
 def _setup(n_windows: int, horizon: int):
@@ -67,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     def once() -> None:
         plant_sim_loss(model.policy_fn(), step, X, idx).sum().backward()
 
-    base, fast = best_ms(per_period, args.reps), best_ms(once, args.reps)
+    base, fast = (1e3 * best_per_call(f, args.reps) for f in (per_period, once))
     print(f"plant simulation term, {args.windows} windows x {args.horizon} periods, {args.threads} thread(s):")
     print(f"  K per control period: {base:8.2f} ms per forward + backward")
     print(f"  K once per pass:      {fast:8.2f} ms per forward + backward  ({base / fast:.2f}x faster)")

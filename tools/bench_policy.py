@@ -7,21 +7,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from timing import best_per_call
 
 
 def per_call_us(fn, reps: int) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(5):  # best of 5 repeats: the least disturbed by other processes
-        t = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        best = min(best, (time.perf_counter() - t) / reps)
-    return best * 1e6
+    return 1e6 * best_per_call(fn, reps)
 
 
 def main(argv: list[str] | None = None) -> int:
