@@ -167,7 +167,9 @@ def test_ctrl_c_while_recording_or_starting_is_a_clean_exit(tmp_path):
     time.sleep(1.0)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err[-2000:]
+    # 130, or death by SIGINT after the same clean report (a shell shows 130 for both): CPython ends the
+    # process with SIGINT when the interrupt landed inside exec() of a string, as scipy's imports run
+    assert proc.returncode in (130, -signal.SIGINT) and "interrupted" in err and "Traceback" not in err, err[-2000:]
 
 
 def test_ctrl_c_during_a_c_extension_import_is_reported_as_an_interruption(capsys):
