@@ -25,6 +25,7 @@ import numpy as np
 from arm_imitation.errors import ConfigError
 from arm_imitation.eval.scenarios import DemoCase, ScenarioConfig, build_batch
 from arm_imitation.eval.scoring import Criteria, converged, nse, task_state
+from arm_imitation.learn.deploy import numpy_policy
 from arm_imitation.sim.engine import EngineConfig, simulate
 
 if TYPE_CHECKING:
@@ -112,8 +113,6 @@ class Selection:
         self.round, self.bad = r, 0
 
     def __call__(self, state: LoopState) -> bool:
-        from arm_imitation.learn.deploy import numpy_policy
-
         sc = self.validator.score(numpy_policy(self.config, self.model))
         self.history.append({"round": self.round, "step": state.step, **sc})
         if sc["score"] < self.best:
