@@ -167,6 +167,11 @@ class TrainSettings:
     val_pushes: int = option(0, "pushes (5 N x 0.1 s, as evaluated) per validation check, besides 4 perturbed starts")
     val_every: int = option(100, "iterations between two validation checks")
     val_patience: int = option(100, "validation checks without improvement before a round stops")
+    candidates: int = option(
+        1,
+        "models of seeds SEED, SEED+1, ... fitted side by side in the first fit; the validation demo picks "
+        "the best checkpoint of any of them, and that model alone runs the aggregation rounds",
+    )
 
     def __post_init__(self) -> None:
         check_choices(self)
@@ -222,7 +227,7 @@ def _check_counts(s: TrainSettings) -> None:
     """ConfigError naming every closed-loop imitation option outside its range."""
     at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
-    at_least_one += ("sim_substeps", "val_every", "val_patience")
+    at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
     at_least_zero += ("val_pushes",)
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
@@ -232,6 +237,8 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["plant_jitter >= 0"] if not s.plant_jitter >= 0 else []
     bad += ["lead_tol >= 0"] if not s.lead_tol >= 0 else []
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
+    if s.candidates > 1 and s.val_demo is None:
+        bad += ["a validation demo with candidates > 1 (it picks the candidate)"]
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
     if s.c_plant_sim > 0 and s.state != "joint":

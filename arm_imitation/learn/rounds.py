@@ -88,6 +88,7 @@ class RoundsTrainer:
         self.log: list[dict] = []
         self.batch = self._batch()
         self.plant_steps = self._plant_steps()
+        self.candidate = 0
         self.setup_s = time.perf_counter() - t0
 
     def _sides(self):
@@ -256,9 +257,28 @@ class RoundsTrainer:
             if state.status == "interrupted":
                 break
             self._final_check(state)
+            self._keep_candidate()
         if self.selection is not None:
             self.selection.restore()
+        self._keep_candidate()
         return state
+
+    def _keep_candidate(self) -> None:
+        """With E > 1 candidates: the model of the best checkpoint alone (seed + e, its Adam moments)
+        goes on; model 0 when nothing was validated (an interrupt)."""
+        if self.model.n_models == 1:
+            return
+        from arm_imitation.learn.loop import narrow_adam
+
+        sel = self.selection
+        sel.restore()
+        self.candidate = (sel.where or {}).get("candidate", 0)
+        config, self.model = policies.pick(self.config, self.model, self.candidate)
+        self.config["model"].update(config["model"])  # in place: training writes this config
+        self.opt = narrow_adam(self.opt, self.model.parameters(), self.candidate)
+        sel.narrow(self.model)
+        self.gains = None if self.gains is None else {k: v[:1] for k, v in self.gains.items()}
+        self.batch = self._batch()
 
     def _final_check(self, state: LoopState) -> None:
         """Validate a round that ended between two checks (a loss plateau)."""

@@ -130,27 +130,31 @@ def train(
 
 
 def _fit(settings: TrainSettings, config: dict, data, model, opt, start: tuple, flag):
-    """(state, health baseline, timing) of the fit from ``start`` = (loop state, saved health record,
-    resumed?): the paper's recipe, or :mod:`.rounds`."""
+    """(state, health baseline, timing, model, optimiser) of the fit from ``start`` = (loop state, saved
+    health record, resumed?): the paper's recipe, or :mod:`.rounds` (whose model is the selected
+    candidate alone when E > 1 were fitted)."""
     (state, saved, resume), kind = start, policies.kind(settings.method)
     if settings.extended():
         trainer = rounds.RoundsTrainer(settings, config, data, model, opt)
         if settings.init == "ls":
             trainer.init_from_data()
-        base = health.baseline(kind, model, data, state.step, saved)
+        E = model.n_models
+        starts = [model] if E == 1 else [policies.pick(config, model, e)[1] for e in range(E)]
+        bases = [health.baseline(kind, one, data, state.step, saved) for one in starts]
         t0, c0 = time.perf_counter(), time.process_time()
         with interrupt_handlers(flag or StopFlag()) as stop:
             state = trainer.run(stop.is_set)
         loop_s, state.elapsed_s = state.elapsed_s, trainer.setup_s + time.perf_counter() - t0
         timing = {**trainer.timing(loop_s), "loop_ms_per_iter": 1e3 * loop_s / max(state.step, 1)}
-        return state, base, {**timing, "cpu_total_s": time.process_time() - c0}
+        timing["cpu_total_s"] = time.process_time() - c0
+        return state, bases[trainer.candidate], timing, trainer.model, trainer.opt
     batch = policies.expand(padded(data.train_episodes, data.norm), config["model"]["n_models"])
     if not resume and settings.init == "ls":
         kind.init_from_data(model, batch)
     base = health.baseline(kind, model, data, state.step, saved)
     with interrupt_handlers(flag or StopFlag()) as stop:
         state = run(model, opt, kind.loss_fn(model, batch), state, settings.loop_config(), stop.is_set)
-    return state, base, {}
+    return state, base, {}, model, opt
 
 
 def _train_into(commit: RunCommit, settings: TrainSettings, config: dict, data, resume: bool, flag, t0: float):
@@ -161,7 +165,7 @@ def _train_into(commit: RunCommit, settings: TrainSettings, config: dict, data, 
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     state, saved = _resume(commit.out, config, model, opt) if resume else (LoopState(), {})
     t_setup = time.perf_counter() - t0
-    state, base, timing = _fit(settings, config, data, model, opt, (state, saved, resume), flag)
+    state, base, timing, model, opt = _fit(settings, config, data, model, opt, (state, saved, resume), flag)
     health.check(kind, model, data, base, state.step, state.history)
     stage = commit.stage()
     resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())

@@ -101,8 +101,9 @@ class Validator:
 
 
 class Selection:
-    """LoopConfig.check of the validation: scores the current policy, keeps the best parameters and
-    stops a round after ``patience`` checks without improvement."""
+    """LoopConfig.check of the validation: scores the current policy of each of the model's E seeds
+    (its candidates), keeps the best parameters (with the candidate that scored them in ``where``)
+    and stops a round after ``patience`` checks without improvement."""
 
     def __init__(self, validator, config: dict, model, patience: int) -> None:
         self.validator, self.config, self.model, self.patience = validator, config, model, patience
@@ -112,11 +113,24 @@ class Selection:
     def start_round(self, r: int) -> None:
         self.round, self.bad = r, 0
 
+    def _scores(self) -> list[dict]:
+        if self.model.n_models == 1:
+            return [self.validator.score(numpy_policy(self.config, self.model))]
+        from arm_imitation.learn import policies
+
+        picks = (policies.pick(self.config, self.model, e) for e in range(self.model.n_models))
+        return [self.validator.score(numpy_policy(*one)) for one in picks]
+
     def __call__(self, state: LoopState) -> bool:
-        sc = self.validator.score(numpy_policy(self.config, self.model))
-        self.history.append({"round": self.round, "step": state.step, **sc})
+        scores = self._scores()
+        e = min(range(len(scores)), key=lambda i: scores[i]["score"])
+        sc, where = scores[e], {"round": self.round, "step": state.step}
+        extra = {"candidates": [s["score"] for s in scores]} if len(scores) > 1 else {}
+        if extra:
+            where["candidate"] = e
+        self.history.append({**where, **sc, **extra})
         if sc["score"] < self.best:
-            self.best, self.bad, self.where = sc["score"], 0, {"round": self.round, "step": state.step}
+            self.best, self.bad, self.where = sc["score"], 0, where
             self.state = copy.deepcopy(self.model.state_dict())
         else:
             self.bad += 1
@@ -125,3 +139,7 @@ class Selection:
     def restore(self) -> None:
         if self.state is not None:
             self.model.load_state_dict(self.state)
+
+    def narrow(self, model) -> None:
+        """Follow ``model``, the selected candidate alone (its parameters: the best checkpoint)."""
+        self.model, self.state = model, copy.deepcopy(model.state_dict())

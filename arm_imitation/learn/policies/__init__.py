@@ -27,6 +27,8 @@ This module imports nothing heavy, so listing methods costs nothing.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import importlib
 from types import ModuleType
 
@@ -96,6 +98,20 @@ def rebuild(config: dict, tensors: dict):
             f"checkpoint tensors/config do not rebuild a {config.get('method')!r} model: {exc}"
         ) from None
     return model.eval()
+
+
+def pick(config: dict, model, e: int) -> tuple[dict, object]:
+    """(config, model) of model ``e`` alone out of a model of E batched seeds: a copy of its
+    parameters, ``n_models`` 1 and the seed of model e (``seed + e``) in both configs."""
+    from arm_imitation.koopman.nets import select_models
+
+    if not 0 <= e < model.n_models:
+        raise ConfigError(f"model index {e} is not one of the {model.n_models} models")
+    cfg = copy.deepcopy(config)
+    cfg["model"].update(n_models=1, seed=int(config["model"]["seed"]) + e)
+    one = select_models(model, [e])
+    one.config = dataclasses.replace(model.config, n_models=1, seed=cfg["model"]["seed"])
+    return cfg, one
 
 
 def expand(batch: dict[str, np.ndarray], n_models: int) -> dict:

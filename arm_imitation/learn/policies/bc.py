@@ -72,7 +72,8 @@ class BC(nn.Module):
 
 def model_fields(settings) -> dict:
     """BCConfig fields of a run (JSON-ready)."""
-    return {"n_x": 4, "n_u": 2, "hidden": [20, 20], "activation": "tanh", "n_models": 1, "seed": settings.seed}
+    fields = {"n_x": 4, "n_u": 2, "hidden": [20, 20], "activation": "tanh"}
+    return {**fields, "n_models": settings.candidates, "seed": settings.seed}
 
 
 def build(config: dict) -> BC:

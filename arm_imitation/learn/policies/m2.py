@@ -30,7 +30,7 @@ def model_fields(settings) -> dict:
         "use_u_eq": bool(settings.linear_offset),
     }
     return {
-        "n_models": 1,
+        "n_models": settings.candidates,
         "n_x": 4,
         "n_u": 2,
         "n_z": settings.n_z,
