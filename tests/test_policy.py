@@ -107,7 +107,8 @@ def test_lyapunov_value_decreases_along_the_model_closed_loop(run, data):
     assert np.all(V > 0)
     z1 = z @ Acl.T
     V1 = np.einsum("bi,ij,bj->b", z1, P, z1)
-    assert np.all(V1 - V <= -np.einsum("bi,bi->b", z, z) * (1 - 1e-9))  # P − A_CLᵀPA_CL = I
+    Q = np.asarray(cert.get("Q", np.eye(len(P))))
+    assert np.all(V1 - V <= -np.einsum("bi,ij,bj->b", z, Q, z) * (1 - 1e-9))  # P − A_CLᵀPA_CL = Q
 
 
 def test_bad_inputs_and_mismatches_are_refused(tmp_path):

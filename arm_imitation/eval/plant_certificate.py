@@ -1,6 +1,7 @@
 """The plant section of the certificate: does V = φ(x)ᵀPφ(x) decrease on the REAL arm under the policy?
 
-ρ(A_CL) < 1 and P − A_CLᵀPA_CL = I certify the *model*. This samples ``tube_samples`` states in a
+ρ(A_CL) < 1 and P − A_CLᵀPA_CL = Q ≻ 0 (Q = I, or the weight fitted in training,
+:mod:`arm_imitation.learn.lyapunov_fit`) certify the *model*. This samples ``tube_samples`` states in a
 stated tube around the demonstrations — end-effector position within ``tube_radius`` m (area-uniform
 disc) of a uniformly chosen demo sample, end-effector velocity within ``tube_speed`` m/s (disc) of
 the demo's velocity there, mapped to joints by IK on the demo's elbow branch — runs one control
@@ -68,7 +69,7 @@ def _ratio(v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(v1), v1 / np.maximum(v0, 1e-300), np.inf)
 
 
-def _plant_step(plant, policy, q, qd) -> tuple[np.ndarray, np.ndarray]:
+def plant_steps(plant, policy, q, qd) -> tuple[np.ndarray, np.ndarray]:
     """Lifted states z (n, N) before and after one real control period (NaN rows where it failed)."""
     F = one_period(plant, policy, np.concatenate([q, qd], axis=1))
     return policy.lifted(q, qd), policy.lifted(F[:, :2], F[:, 2:])
@@ -103,7 +104,7 @@ def _by_radius(plant, policy, cases, cfg: TubeConfig, stated: float) -> dict:
             tube_seed=cfg.tube_seed + 1,
             tube_speed=cfg.tube_speed * r / cfg.tube_radius if cfg.tube_radius else 0.0,
         )
-        z0, z1 = _plant_step(plant, policy, *sample_tube(plant, cases, sub))
+        z0, z1 = plant_steps(plant, policy, *sample_tube(plant, cases, sub))
         v0, v1 = _quad(z0, policy.P), _quad(z1, policy.P)
         out[f"{1e3 * r:g}mm"] = float(np.mean(np.isfinite(v1) & (v1 < v0)))
     out[f"{1e3 * cfg.tube_radius:g}mm"] = stated
@@ -127,7 +128,7 @@ def plant_certificate(plant, policy, cases, cfg: TubeConfig | None = None) -> di
         return {"passed": None, "reason": "the policy has no Lyapunov matrix P"}
     cfg = TubeConfig() if cfg is None else cfg
     q, qd = sample_tube(plant, cases, cfg)
-    z0, z1 = _plant_step(plant, policy, q, qd)
+    z0, z1 = plant_steps(plant, policy, q, qd)
     v0, v1 = _quad(z0, policy.P), _quad(z1, policy.P)
     dec, ratio = np.isfinite(v1) & (v1 < v0), _ratio(v0, v1)
     A_cl = np.asarray(policy.certificate["A_CL"], dtype=np.float64)

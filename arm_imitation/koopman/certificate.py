@@ -1,8 +1,9 @@
 """Stability certificates for trained models, per model of a batch, as JSON-serialisable dicts.
 
 For the autonomous models (M1, LKIS, SOC) the certified matrix is A; for M2 it is A_CL = A + BK.
-Each record holds the spectral radius, a Lyapunov matrix P solving P − A_CLᵀ P A_CL = I, λmin(P), λmin(P − A_CLᵀ P A_CL)
-(recomputed from P, not assumed), and for M2 the gain residual ‖A + BK − A_CL‖₂ (absolute and
+Each record holds the spectral radius, a Lyapunov matrix P solving P − A_CLᵀ P A_CL = Q (Q = I; for an
+M2 with a fitted weight its Q, stored in the record), λmin(P), λmin(P − A_CLᵀ P A_CL) (recomputed
+from P, not assumed), and for M2 the gain residual ‖A + BK − A_CL‖₂ (absolute and
 relative to ‖A‖₂ + ‖B‖₂‖K‖₂ + ‖A_CL‖₂) plus the matrices themselves as nested lists.
 """
 
@@ -16,12 +17,15 @@ from arm_imitation.errors import ConfigError, StabilityError
 from .converse import lyapunov_P
 
 
-def lyapunov_record(A_cl: np.ndarray) -> dict:
-    """Certificate fields for one matrix A_cl (N, N) in float64."""
+def lyapunov_record(A_cl: np.ndarray, Q: np.ndarray | None = None) -> dict:
+    """Certificate fields for one matrix A_cl (N, N) in float64, with P − A_clᵀ P A_cl = Q (None: I;
+    else Q is stored in the record)."""
     rho = float(np.abs(np.linalg.eigvals(A_cl)).max())
     rec = {"spectral_radius": rho, "P": None, "P_min_eig": None, "decrease_min_eig": None}
+    if Q is not None:
+        rec["Q"] = Q.tolist()
     try:
-        P = lyapunov_P(A_cl)
+        P = lyapunov_P(A_cl, Q)
     except StabilityError:
         rec["certified"] = False
         return rec
@@ -45,11 +49,13 @@ def _autonomous_records(model) -> list[dict]:
 
 def _m2_records(model) -> list[dict]:
     A, B, K, A_cl = (t.detach().cpu().numpy() for t in model.matrices())
+    fitted = model.config.lyapunov == "fitted"
+    Q = model.lyapunov_weight().detach().cpu().numpy() if fitted else [None] * len(A)
     out = []
-    for a, b, k, acl in zip(A, B, K, A_cl):
+    for a, b, k, acl, q in zip(A, B, K, A_cl, Q):
         res = float(np.linalg.norm(a + b @ k - acl, 2))
         scale = float(np.linalg.norm(a, 2) + np.linalg.norm(b, 2) * np.linalg.norm(k, 2) + np.linalg.norm(acl, 2))
-        rec = lyapunov_record(acl)
+        rec = lyapunov_record(acl, q)
         rec.update(
             spectral_radius_open_loop=float(np.abs(np.linalg.eigvals(a)).max()),
             gain_residual=res,

@@ -26,6 +26,7 @@ from .rollout import apply_matrix, check_trajectories, power_rollout
 from .stabilizable import stabilizable_triple
 
 GAINS = ("S", "K")
+LYAPUNOV_WEIGHTS = ("identity", "fitted")
 
 
 @dataclass
@@ -34,7 +35,9 @@ class M2Config:
 
     n_u: input dimension m (<= n_z); gain: free parameter "S" (paper) or "K"; alpha: AlphaConfig;
     c1..c4: loss weights (c4 = torque-space imitation); reduction: "sum" (paper) or "mean" (per-trajectory
-    means summed over trajectories, like M1); rho_bound: γ in (0, 1], ρ(A_CL) < γ by construction.
+    means summed over trajectories, like M1); rho_bound: γ in (0, 1], ρ(A_CL) < γ by construction;
+    lyapunov: the weight Q of the certificate's P − A_CLᵀPA_CL = Q, the identity or a fitted buffer
+    (:mod:`.lyapunov_weight`).
     """
 
     n_models: int
@@ -57,6 +60,7 @@ class M2Config:
     c4: float = 0.0
     reduction: str = "sum"
     rho_bound: float = 1.0
+    lyapunov: str = "identity"
 
     def __post_init__(self) -> None:
         normalise_fields(self)
@@ -69,6 +73,8 @@ class M2Config:
             raise ConfigError(f"unknown gain parameter {self.gain!r}; valid: {list(GAINS)}")
         if self.reduction not in REDUCTIONS:
             raise ConfigError(f"unknown reduction {self.reduction!r}; valid: {list(REDUCTIONS)}")
+        if self.lyapunov not in LYAPUNOV_WEIGHTS:
+            raise ConfigError(f"unknown Lyapunov weight {self.lyapunov!r}; valid: {list(LYAPUNOV_WEIGHTS)}")
         if not 0 < self.rho_bound <= 1:
             raise ConfigError(f"rho_bound must be in (0, 1], got {self.rho_bound}")
         if min(self.c1, self.c2, self.c3, self.c4) < 0:
@@ -83,7 +89,8 @@ class M2(LiftedModel):
     """Batch of E stabilizable Koopman models with pre-feedback α.
 
     Parameters: L (E, 2N, 2N), R (E, N, N), B (E, N, m), G (E, m, N) (S or K, per config.gain),
-    φ_NN, φ_L and α networks; buffer alpha.u_eq (E, m).
+    φ_NN, φ_L and α networks; buffers alpha.u_eq (E, m) and, with a fitted Lyapunov weight,
+    lyapunov_Q (E, N, N) (the identity until :meth:`set_lyapunov_weight`).
     """
 
     name = "m2"
@@ -100,6 +107,22 @@ class M2(LiftedModel):
         self.G = nn.Parameter(batched_uniform((m, n), lo, hi, gens, E))
         self._build_lifting(gens)
         self.alpha = Alpha(config.alpha, E, config.n_x, m, gens)
+        if config.lyapunov == "fitted":
+            self.register_buffer("lyapunov_Q", torch.eye(n, dtype=torch.float64).expand(E, n, n).clone())
+
+    def lyapunov_weight(self) -> torch.Tensor:
+        """Q (E, N, N) of the certificate's Lyapunov equation P − A_CLᵀ P A_CL = Q."""
+        if self.config.lyapunov == "fitted":
+            return self.lyapunov_Q
+        n = self.config.n_z
+        return torch.eye(n, dtype=torch.float64).expand(self.n_models, n, n)
+
+    @torch.no_grad()
+    def set_lyapunov_weight(self, Q: torch.Tensor) -> None:
+        """Store Q (E, N, N), symmetric positive definite (ConfigError without a fitted weight)."""
+        if self.config.lyapunov != "fitted":
+            raise ConfigError("this M2 keeps the identity Lyapunov weight (config lyapunov='identity')")
+        self.lyapunov_Q.copy_(torch.as_tensor(Q, dtype=torch.float64))
 
     def matrices(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(A (E, N, N), B (E, N, m), K (E, m, N), A_CL (E, N, N)) with A + BK = A_CL Schur."""

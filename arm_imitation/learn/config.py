@@ -24,6 +24,7 @@ AGG_LABELS = ("time", "phase")
 LR_SCHEDULES = ("constant", "cosine")
 GAIN_WHERE = ("all", "rest")
 ALPHA_DYNAMICS = ("none", "computed_torque")
+LYAPUNOV_QS = ("identity", "plant")
 
 LOSS_WEIGHTS = ("c1", "c2", "c3", "c4", "c_cl_ms", "c_id_ms", "c_gain", "c_plant", "c_plant_sim")
 
@@ -167,6 +168,15 @@ class TrainSettings:
     val_pushes: int = option(0, "pushes (5 N x 0.1 s, as evaluated) per validation check, besides 4 perturbed starts")
     val_every: int = option(100, "iterations between two validation checks")
     val_patience: int = option(100, "validation checks without improvement before a round stops")
+    lyapunov_q: str = option(
+        "plant",
+        "M2: the weight Q of the certificate's P − A_CLᵀPA_CL = Q, the identity, or fitted after training so "
+        "that V = φᵀPφ falls over one control period of the arm at states in the certificate's tube around "
+        "the training demos (the torque is unchanged)",
+        choices=LYAPUNOV_QS,
+    )
+    lyapunov_eps: float = option(1e-4, "fitted Q: the share of the identity in Q (trace 1), so λmin(Q) >= this / N")
+    lyapunov_samples: int = option(1024, "fitted Q: tube states (one real control period each) it is fitted on")
     candidates: int = option(
         1,
         "models of seeds SEED, SEED+1, ... fitted side by side in the first fit; the validation demo picks "
@@ -227,7 +237,7 @@ def _check_counts(s: TrainSettings) -> None:
     """ConfigError naming every closed-loop imitation option outside its range."""
     at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
-    at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates")
+    at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates", "lyapunov_samples")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
     at_least_zero += ("val_pushes",)
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
@@ -237,6 +247,7 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["plant_jitter >= 0"] if not s.plant_jitter >= 0 else []
     bad += ["lead_tol >= 0"] if not s.lead_tol >= 0 else []
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []
+    bad += ["lyapunov_eps in (0, 1]"] if not 0 < s.lyapunov_eps <= 1 else []
     if s.candidates > 1 and s.val_demo is None:
         bad += ["a validation demo with candidates > 1 (it picks the candidate)"]
     bad += ["val_demo >= -1 (or none)"] if s.val_demo is not None and s.val_demo < -1 else []

@@ -3,7 +3,7 @@ model's certified decrease, or when its time is up (a dual-mode controller; docs
 
 Per rollout, from its first state x_0 the supervisor propagates the model's own closed loop in the
 lifted space, ẑ_0 = φ(x_0), ẑ_{t+1} = A_CL ẑ_t, and its Lyapunov value V̂_t = ẑ_tᵀ P ẑ_t (P from the
-certificate: P − A_CLᵀ P A_CL = I, so V̂_t → 0 geometrically). At every control step t it measures
+certificate: P − A_CLᵀ P A_CL = Q ≻ 0, so V̂_t → 0 geometrically). At every control step t it measures
 V_t = φ(x_t)ᵀ P φ(x_t) on the arm's state and keeps the M2 torque while
 
     V_t ≤ κ V̂_{max(t−d, 0)},        V̂_t > η V̂_0        and        t < T_M2,

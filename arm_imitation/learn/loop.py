@@ -86,7 +86,7 @@ def narrow_adam(opt: torch.optim.Adam, params, e: int) -> torch.optim.Adam:
     """Adam over ``params`` (the parameters of model ``e`` alone, in the same order as ``opt``'s) with
     ``opt``'s settings and its moments of model e (the leading dimension of every moment is the model)."""
     sd = opt.state_dict()
-    pick = lambda v: v[e : e + 1].clone() if torch.is_tensor(v) and v.dim() else v  # noqa: E731
+    pick = lambda v: (v[e : e + 1] if v.dim() else v).clone() if torch.is_tensor(v) else v  # noqa: E731
     state = {i: {k: pick(v) for k, v in st.items()} for i, st in sd["state"].items()}
     new = torch.optim.Adam(params, lr=opt.param_groups[0]["lr"])
     new.load_state_dict({"state": state, "param_groups": sd["param_groups"]})

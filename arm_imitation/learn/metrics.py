@@ -45,12 +45,13 @@ def imitation_metrics(policy, data: DemoData) -> dict:
 
 def certificate_json(model) -> dict:
     """certificate.json for model 0 of an M2 batch: A, B, K, A_CL (nested lists, normalised lifted
-    coordinates), spectral radius of A_CL, Lyapunov P with its minimum eigenvalue, ‖A + BK − A_CL‖₂."""
+    coordinates), spectral radius of A_CL, Lyapunov P with its minimum eigenvalue (and the weight Q
+    of its equation when fitted), ‖A + BK − A_CL‖₂."""
     cert = model.certificate()
     rec = dict(cert["models"][0])
     rec["A_plus_BK_minus_A_CL_norm"] = rec.get("gain_residual")
     rec["coordinates"] = "normalised lifted state z = phi(x / x_scale); v in units of u / u_scale"
-    rec["lyapunov_equation"] = "P - A_CL^T P A_CL = I"
+    rec["lyapunov_equation"] = "P - A_CL^T P A_CL = " + ("Q" if "Q" in rec else "I")
     return rec
 
 
@@ -63,7 +64,7 @@ CERTIFICATE_NUMBERS = (
     "gain_residual_relative",
     "A_plus_BK_minus_A_CL_norm",
 )
-CERTIFICATE_MATRICES = ("A", "B", "K", "A_CL", "P")
+CERTIFICATE_MATRICES = ("A", "B", "K", "A_CL", "P", "Q")
 
 
 def _as_array(value) -> np.ndarray | None:
@@ -75,17 +76,18 @@ def _as_array(value) -> np.ndarray | None:
 
 
 def _stored_residuals(stored: dict) -> list[str]:
-    """Re-derive from the stored matrices: ‖A + BK − A_CL‖₂ and ‖P − A_CLᵀ P A_CL − I‖₂ (relative)."""
-    A, B, K, A_cl, P = (_as_array(stored.get(k)) for k in CERTIFICATE_MATRICES)
+    """Re-derive from the stored matrices: ‖A + BK − A_CL‖₂ and ‖P − A_CLᵀ P A_CL − Q‖₂ (relative; Q = I
+    unless stored)."""
+    A, B, K, A_cl, P, Q = (_as_array(stored.get(k)) for k in CERTIFICATE_MATRICES)
     out = []
     try:
         if A is not None and B is not None and K is not None and A_cl is not None:
             if np.linalg.norm(A + B @ K - A_cl, 2) > 1e-8 * (1.0 + np.linalg.norm(A_cl, 2)):
                 out.append("its A + BK differs from its A_CL")
         if P is not None and A_cl is not None:
-            lyap = P - A_cl.T @ P @ A_cl - np.eye(len(P))
+            lyap = P - A_cl.T @ P @ A_cl - (np.eye(len(P)) if Q is None else Q)
             if np.linalg.norm(lyap, 2) > 1e-6 * (1.0 + np.linalg.norm(P, 2)):
-                out.append("its P does not solve P − A_CLᵀ P A_CL = I")
+                out.append("its P does not solve P − A_CLᵀ P A_CL = " + ("I" if Q is None else "Q"))
     except ValueError:
         out.append("its matrices have inconsistent shapes")
     return out

@@ -5,21 +5,24 @@ validation selection, feedback-gain labels, the plant closed-loop term and on-po
 paper's value, as with the defaults; with ``policies.PAPER_RECIPE`` it runs the paper's one loop
 itself). Flow (one shape, one seed):
 
-1. Split (:func:`split_demos`): the test holdout (``--holdout``, default the highest demo) and the
-   validation demo (``--val-demo``) are both kept out of training; config.json records
-   ``data.holdout`` (what rollout-policy scores) and ``data.validation`` apart.
+1. Split (:func:`arm_imitation.learn.validation.split_demos`): the test holdout (``--holdout``,
+   default the highest demo) and the validation demo (``--val-demo``) are kept out of training;
+   config.json records ``data.holdout`` (what rollout-policy scores) and ``data.validation`` apart.
 2. Episodes: the recorded training episodes, plus ``rest_per_demo`` zero-torque rest episodes per
    training demo (M2), in one masked batch (:mod:`arm_imitation.learn.batches`).
 3. Fit: the least-squares start (M2), then full-batch Adam through the package's one loop
    (:func:`arm_imitation.koopman.fit.run`) with a constant or cosine step size per round; every
-   ``val_every`` iterations the validation score of the current policy on the real arm
-   (:class:`~arm_imitation.learn.validation.Validator`) keeps the best checkpoint, and a round stops
-   after ``val_patience`` checks without improvement, at its budget, or on a loss plateau.
+   ``val_every`` iterations the validation score on the real arm
+   (:class:`~arm_imitation.learn.validation.Selection`) keeps the best checkpoint, and a round stops
+   after ``val_patience`` checks without improvement, at its budget, or on a loss plateau. With
+   ``candidates`` E > 1 the first fit trains E seeds side by side, each scored at every check; the
+   model of the best checkpoint goes on alone, with its Adam moments.
 4. Rounds r = 1..``rounds``: from the best checkpoint so far, the policy runs on the arm from
    training-side starts (:func:`arm_imitation.learn.aggregation.collect`), the labelled episodes join
    the data, and Adam continues for ``round_iters`` iterations (selection continues).
-5. The selected checkpoint is what the run saves. BC takes the same path when the on-policy episodes
-   feed its imitation (``agg_use`` both or imit: BC with the same on-policy data); with ``agg_use``
+5. The selected checkpoint is what the run saves, after (M2, ``lyapunov_q`` plant) its certificate's
+   Lyapunov weight is fitted on the arm (:mod:`arm_imitation.learn.lyapunov_fit`). BC takes the same
+   path when the on-policy episodes feed its imitation (``agg_use`` both or imit); with ``agg_use``
    ident (the default, for M2's identification) BC runs no rounds
    (:meth:`TrainSettings.aggregation_rounds`).
 
@@ -36,7 +39,6 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from arm_imitation.errors import ConfigError
 from arm_imitation.koopman.fit import LoopConfig, LoopState, run, warmup_cosine
 from arm_imitation.learn import policies
 from arm_imitation.learn.batches import BatchConfig, masked_batch, to_torch
@@ -45,21 +47,6 @@ from arm_imitation.learn.deploy import numpy_policy
 
 if TYPE_CHECKING:
     from arm_imitation.learn.validation import Selection
-
-
-def split_demos(settings: TrainSettings) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """(test holdout, validation demos) of the recorded clean demos in ``settings.demo_dir``."""
-    from arm_imitation.data.recorder import parse_episode_file
-    from arm_imitation.learn.dataset import resolve_holdout
-    from arm_imitation.learn.validation import resolve_validation
-
-    folder = Path(settings.demo_dir)
-    if not folder.is_dir():
-        raise ConfigError(f"demo directory {str(folder)!r} does not exist")
-    parsed = [parse_episode_file(p.name) for p in folder.glob("demo_*.mcap")]
-    present = sorted({k for k, tag in filter(None, parsed) if tag == "clean"})
-    test = resolve_holdout(present, settings.holdout)
-    return test, resolve_validation(settings.val_demo, present, test)
 
 
 def round_schedule(settings: TrainSettings, r: int, begin: int, end: int):
@@ -81,6 +68,7 @@ class RoundsTrainer:
         self.s, self.config, self.data, self.model, self.opt = settings, config, data, model, opt
         self.kind = policies.kind(settings.method)
         self.plant, self.m2 = data.plant, settings.method == "m2"
+        self.fit_q = self.m2 and settings.lyapunov_q == "plant"
         self.sides = self._sides()
         self.episodes = list(data.train_episodes) + self._rest()
         self.selection = self._selection()
@@ -88,12 +76,13 @@ class RoundsTrainer:
         self.log: list[dict] = []
         self.batch = self._batch()
         self.plant_steps = self._plant_steps()
-        self.candidate = 0
+        self.candidate, self.lyapunov = 0, None
         self.setup_s = time.perf_counter() - t0
 
     def _sides(self):
         s = self.s
-        if not (s.aggregation_rounds() > 0 or (s.rest_per_demo > 0 and self.m2) or s.c_gain > 0):
+        need = s.aggregation_rounds() > 0 or s.c_gain > 0 or (self.m2 and (s.rest_per_demo > 0 or self.fit_q))
+        if not need:
             return []
         from arm_imitation.learn.aggregation import training_sides
 
@@ -261,7 +250,15 @@ class RoundsTrainer:
         if self.selection is not None:
             self.selection.restore()
         self._keep_candidate()
+        if self.fit_q and state.status != "interrupted":
+            self._fit_lyapunov()
         return state
+
+    def _fit_lyapunov(self) -> None:
+        from arm_imitation.learn.lyapunov_fit import fit_lyapunov
+
+        s, cases = self.s, [sd.case for sd in self.sides]
+        self.lyapunov = fit_lyapunov(self.model, self.config, self.plant, cases, s.lyapunov_samples, s.lyapunov_eps)
 
     def _keep_candidate(self) -> None:
         """With E > 1 candidates: the model of the best checkpoint alone (seed + e, its Adam moments)
@@ -294,15 +291,6 @@ class RoundsTrainer:
             "loop_wall_s": loop_s,
             "rounds": self.log,
             "validation": sel.history if sel is not None else [],
-            "selected": None if sel is None else {"score": sel.best, **(sel.where or {})},
+            "selected": None if sel is None or sel.where is None else {"score": sel.best, **sel.where},
+            "lyapunov_fit": self.lyapunov,
         }
-
-
-def check_resumable(settings: TrainSettings, resume: bool) -> None:
-    """ConfigError for ``--resume`` off the paper's recipe (the defaults included)."""
-    if resume and settings.extended():
-        raise ConfigError(
-            "--resume is not supported with the closed-loop imitation options (the defaults: multi-step or "
-            "masked losses, validation, lr schedule, aggregation rounds; also bounded α, rest episodes, gain "
-            "labels); rerun with --overwrite, or train with --preset m2_paper / bc_paper to be able to resume"
-        )

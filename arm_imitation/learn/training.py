@@ -37,6 +37,7 @@ from arm_imitation.learn.dataset import DatasetConfig, demo_steps, file_hashes, 
 from arm_imitation.learn.loop import StopFlag, interrupt_handlers, restore, snapshot
 from arm_imitation.learn.metrics import certificate_json, imitation_metrics
 from arm_imitation.learn.run_config import make_run_config, resume_key
+from arm_imitation.learn.validation import split_demos
 from arm_imitation.paths import check_output_dir, check_slug, inside
 from arm_imitation.rundir import RunCommit
 from arm_imitation.settings import settings_to_dict
@@ -44,6 +45,16 @@ from arm_imitation.settings import settings_to_dict
 EXIT_INTERRUPTED = 130
 RUNS_ROOT = Path("runs")
 """Where runs go without ``--out``."""
+
+
+def check_resumable(settings: TrainSettings, resume: bool) -> None:
+    """ConfigError for ``--resume`` off the paper's recipe (the defaults included)."""
+    if resume and settings.extended():
+        raise ConfigError(
+            "--resume is not supported with the closed-loop imitation options (the defaults: multi-step or "
+            "masked losses, validation, lr schedule, aggregation rounds; also bounded α, rest episodes, gain "
+            "labels); rerun with --overwrite, or train with --preset m2_paper / bc_paper to be able to resume"
+        )
 
 
 def default_run_dir(settings: TrainSettings, shape: str) -> Path:
@@ -114,10 +125,10 @@ def train(
     t0 = time.perf_counter()
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
-    rounds.check_resumable(settings, resume)
+    check_resumable(settings, resume)
     check_output_dir(settings.out if settings.out is not None else RUNS_ROOT)  # before any work
     torch.set_num_threads(settings.threads)
-    test, validation = rounds.split_demos(settings) if settings.val_demo is not None else (settings.holdout, ())
+    test, validation = split_demos(settings) if settings.val_demo is not None else (settings.holdout, ())
     holdout = settings.holdout if not validation else tuple(sorted({*test, *validation}))
     data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=holdout))
     out = settings.out or default_run_dir(settings, data.shape)

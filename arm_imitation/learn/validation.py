@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,6 +31,21 @@ from arm_imitation.sim.engine import EngineConfig, simulate
 
 if TYPE_CHECKING:
     from arm_imitation.koopman.fit import LoopState
+    from arm_imitation.learn.config import TrainSettings
+
+
+def split_demos(settings: TrainSettings) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(test holdout, validation demos) of the recorded clean demos in ``settings.demo_dir``."""
+    from arm_imitation.data.recorder import parse_episode_file
+    from arm_imitation.learn.dataset import resolve_holdout
+
+    folder = Path(settings.demo_dir)
+    if not folder.is_dir():
+        raise ConfigError(f"demo directory {str(folder)!r} does not exist")
+    parsed = [parse_episode_file(p.name) for p in folder.glob("demo_*.mcap")]
+    present = sorted({k for k, tag in filter(None, parsed) if tag == "clean"})
+    test = resolve_holdout(present, settings.holdout)
+    return test, resolve_validation(settings.val_demo, present, test)
 
 
 def resolve_validation(val_demo: int | None, present: list[int], test: tuple[int, ...]) -> tuple[int, ...]:

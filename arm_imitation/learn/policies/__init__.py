@@ -53,6 +53,7 @@ PAPER_RECIPE: dict = {
     "c_plant_sim": 0.0,
     "lead_tol": 0.0,
     "val_demo": None,
+    "lyapunov_q": "identity",
 }
 """The paper's training as TrainSettings fields (one-step losses on every episode, constant-lr Adam
 for 1500 iterations, no validation, no aggregation); any of these switches off its value here selects

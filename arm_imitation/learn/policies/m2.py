@@ -50,6 +50,7 @@ def model_fields(settings) -> dict:
         "c4": settings.c4,
         "reduction": "mean",
         "rho_bound": settings.rho_bound,
+        "lyapunov": "fitted" if settings.lyapunov_q == "plant" else "identity",
     }
 
 
@@ -120,7 +121,7 @@ def fast_policy(config: dict, model: M2) -> FastM2:
 
     _, _, K, A_cl = (t[0].numpy().copy() for t in model.matrices())
     try:
-        P = lyapunov_P(A_cl)
+        P = lyapunov_P(A_cl, model.lyapunov_weight()[0].numpy())
     except (StabilityError, np.linalg.LinAlgError):  # not certifiable: the policy then reports no Lyapunov value
         P = None
     emb = model.embedding
