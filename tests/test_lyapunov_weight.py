@@ -117,13 +117,16 @@ def test_training_fits_the_weight_on_the_arm_and_leaves_the_torque_alone(tmp_pat
 
     runs = {}
     for q in ("identity", "plant"):
-        s = tiny_settings(tmp_path / q, max_iters=10, rounds=0, val_demo=-1, val_every=5, lyapunov_q=q)
+        s = tiny_settings(
+            tmp_path / q, max_iters=10, rounds=0, val_demo=-1, val_every=5, lyapunov_q=q, lyapunov_starts=2
+        )
         code, m = train(s)
         assert code == 0
         runs[q] = (load_policy(tmp_path / q), m)
     (plain, _), (fitted, m) = runs["identity"], runs["plant"]
     fit = m["lyapunov_fit"]
-    assert fit["samples"] > 500 and fit["decrease_fraction"] >= fit["decrease_fraction_identity"]
+    for name in ("tube", "rollouts"):
+        assert fit[name]["steps"] > 100 and fit[name]["decrease"] >= fit[name]["decrease_identity"]
     assert fit["Q_min_eig"] >= 1e-4 / fitted.P.shape[0] * (1 - 1e-9)
     q = np.random.default_rng(0).uniform(-1, 1, (16, 2)) + np.asarray(fitted.config["plant"]["q_goal"])
     qd = np.random.default_rng(1).normal(size=(16, 2))

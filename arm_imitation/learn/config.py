@@ -177,6 +177,11 @@ class TrainSettings:
     )
     lyapunov_eps: float = option(1e-4, "fitted Q: the share of the identity in Q (trace 1), so λmin(Q) >= this / N")
     lyapunov_samples: int = option(1024, "fitted Q: tube states (one real control period each) it is fitted on")
+    lyapunov_starts: int = option(
+        5,
+        "fitted Q: also every step of the policy's rollouts on the arm from each training demo's start and "
+        "this − 1 perturbed starts (0: none)",
+    )
     candidates: int = option(
         1,
         "models of seeds SEED, SEED+1, ... fitted side by side in the first fit; the validation demo picks "
@@ -239,7 +244,7 @@ def _check_counts(s: TrainSettings) -> None:
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
     at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates", "lyapunov_samples")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
-    at_least_zero += ("val_pushes",)
+    at_least_zero += ("val_pushes", "lyapunov_starts")
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]

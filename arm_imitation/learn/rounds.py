@@ -258,7 +258,8 @@ class RoundsTrainer:
         from arm_imitation.learn.lyapunov_fit import fit_lyapunov
 
         s, cases = self.s, [sd.case for sd in self.sides]
-        self.lyapunov = fit_lyapunov(self.model, self.config, self.plant, cases, s.lyapunov_samples, s.lyapunov_eps)
+        n = (s.lyapunov_samples, s.lyapunov_starts, s.lyapunov_eps)
+        self.lyapunov = fit_lyapunov(self.model, self.config, self.plant, cases, *n)
 
     def _keep_candidate(self) -> None:
         """With E > 1 candidates: the model of the best checkpoint alone (seed + e, its Adam moments)
