@@ -63,7 +63,7 @@ def test_a_fitted_weight_is_a_strict_certificate_and_lowers_v_where_the_identity
     rng = np.random.default_rng(seed)
     A, z0, z1 = _shear_plant(rng)
     cfg = WeightFitConfig(eps=1e-3, iters=600)
-    Q = fit_weight(A, z0, z1, cfg)
+    Q = fit_weight(A, [(z0, z1)], cfg)
     N = len(A)
     assert np.allclose(Q, Q.T) and np.trace(Q) == pytest.approx(1.0)
     assert np.linalg.eigvalsh(Q)[0] >= cfg.eps / N * (1 - 1e-9)
@@ -74,17 +74,29 @@ def test_a_fitted_weight_is_a_strict_certificate_and_lowers_v_where_the_identity
     assert _fraction(P, *held_out[1:]) > 0.99
 
 
+def test_each_set_of_steps_weighs_the_same_whatever_its_size():
+    rng = np.random.default_rng(5)
+    A, z0, z1 = _shear_plant(rng, n=200)
+    w0, w1 = rng.normal(size=(50, 4)), rng.normal(size=(50, 4)) * 0.8
+    cfg = WeightFitConfig(iters=50)
+    Q = fit_weight(A, [(z0, z1), (w0, w1)], cfg)
+    tripled = fit_weight(A, [(z0, z1), (np.tile(w0, (3, 1)), np.tile(w1, (3, 1)))], cfg)
+    np.testing.assert_allclose(tripled, Q, rtol=1e-9, atol=1e-12)
+    merged = fit_weight(A, [(np.concatenate([z0, w0]), np.concatenate([z1, w1]))], cfg)
+    assert not np.allclose(merged, Q)  # one set of 250 steps weighs its rows alike instead
+
+
 def test_fit_weight_refuses_bad_input():
     A, z0, z1 = _shear_plant(np.random.default_rng(0))
     with pytest.raises(DataShapeError):
-        fit_weight(A, z0, z1[:, :3])
+        fit_weight(A, [(z0, z1[:, :3])])
     with pytest.raises(ConfigError, match="Schur"):
-        fit_weight(1.2 * np.eye(4), z0, z1)
+        fit_weight(1.2 * np.eye(4), [(z0, z1)])
     with pytest.raises(ConfigError):
         WeightFitConfig(eps=0.0)
     z1 = z1.copy()
     z1[0] = np.nan  # a failed step is left out
-    assert np.all(np.isfinite(fit_weight(A, z0, z1, WeightFitConfig(iters=5))))
+    assert np.all(np.isfinite(fit_weight(A, [(z0, z1)], WeightFitConfig(iters=5))))
 
 
 def _m2(lyapunov):

@@ -10,8 +10,9 @@ and which of them do depends on Q. Since P is linear in Q,
 
 so asking V to fall on observed steps is a linear classification of the rows in the cone of Q ≻ 0.
 :func:`fit_weight` solves a smooth version of it: Q = (1 − ε) LLᵀ/‖L‖²_F + (ε/N) I (trace 1, λmin
-≥ ε/N, so the model's certificate stays strict), with L minimising the mean softplus of the relative
-change (V(z⁺) − V(z)) / (τ V(z)) over the steps, by Adam from L = I. Pure maths: no simulator here.
+≥ ε/N, so the model's certificate stays strict), with L minimising the sum over sets of steps of each
+set's mean softplus of the relative change (V(z⁺) − V(z)) / (τ V(z)), by Adam from L = I. Pure
+maths: no simulator here.
 """
 
 from __future__ import annotations
@@ -59,26 +60,35 @@ def _weight(L: torch.Tensor, eps: float) -> torch.Tensor:
     return (1.0 - eps) * (L @ L.T) / (L**2).sum() + (eps / N) * torch.eye(N, dtype=L.dtype)
 
 
-def fit_weight(A: np.ndarray, z0: np.ndarray, z1: np.ndarray, cfg: WeightFitConfig = WeightFitConfig()) -> np.ndarray:
+def fit_weight(A: np.ndarray, steps, cfg: WeightFitConfig = WeightFitConfig()) -> np.ndarray:
     """Q (N, N) (symmetric, trace 1, λmin ≥ eps/N) for which V = zᵀPz, P − AᵀPA = Q, falls on as many
-    of the steps z0 → z1 (n, N) as the smooth objective of the module docstring finds; rows that are
-    not finite are left out. A (N, N) must be Schur (ρ < 1)."""
+    of the observed steps as the smooth objective of the module docstring finds. ``steps``: one or
+    more sets (z0, z1) of steps z0 → z1 (n, N); each set's mean enters the objective with the same
+    weight, whatever its size. Rows that are not finite are left out. A (N, N) must be Schur (ρ < 1)."""
     N = A.shape[0]
-    if z0.shape != z1.shape or z0.ndim != 2 or z0.shape[1] != N:
-        raise DataShapeError(f"z0 and z1 must both be (n, {N}), got {z0.shape} and {z1.shape}")
     if not np.abs(np.linalg.eigvals(A)).max() < 1:
         raise ConfigError("the closed loop A must be Schur stable (spectral radius < 1) to weigh its certificate")
-    ok = np.all(np.isfinite(z0), axis=1) & np.all(np.isfinite(z1), axis=1)
-    G0 = gram(A, z0[ok])
-    D = gram(A, z1[ok]) - G0
+    terms = []
+    for z0, z1 in steps:
+        if z0.shape != z1.shape or z0.ndim != 2 or z0.shape[1] != N:
+            raise DataShapeError(f"z0 and z1 must both be (n, {N}), got {z0.shape} and {z1.shape}")
+        ok = np.all(np.isfinite(z0), axis=1) & np.all(np.isfinite(z1), axis=1)
+        if ok.any():
+            G0 = gram(A, z0[ok])
+            terms.append((G0, gram(A, z1[ok]) - G0))
     L = torch.eye(N, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.Adam([L], lr=cfg.lr)
-    for _ in range(cfg.iters if len(D) else 0):
+    for _ in range(cfg.iters if terms else 0):
         Q = _weight(L, cfg.eps)
-        rel = (D * Q).sum((1, 2)) / (G0 * Q).sum((1, 2)).clamp_min(1e-300)
-        loss = torch.nn.functional.softplus(rel / cfg.temperature).mean()
+        loss = sum(_softplus_change(G0, D, Q, cfg.temperature) for G0, D in terms)
         opt.zero_grad()
         loss.backward()
         opt.step()
     Q = _weight(L.detach(), cfg.eps).numpy()
     return 0.5 * (Q + Q.T)
+
+
+def _softplus_change(G0: torch.Tensor, D: torch.Tensor, Q: torch.Tensor, temperature: float) -> torch.Tensor:
+    """mean softplus((V(z⁺) − V(z)) / (τ V(z))) over one set of steps, V(z) = ⟨Q, G0⟩, V(z⁺) − V(z) = ⟨Q, D⟩."""
+    rel = (D * Q).sum((1, 2)) / (G0 * Q).sum((1, 2)).clamp_min(1e-300)
+    return torch.nn.functional.softplus(rel / temperature).mean()

@@ -11,7 +11,7 @@ only (never the validation or held-out demos):
   start and ``rollout_starts − 1`` perturbed starts (the evaluation's disc, seed :data:`SEED`), every
   consecutive pair of states of each rollout.
 
-The weight Q of P − A_CLᵀ P A_CL = Q is chosen on their union
+The weight Q of P − A_CLᵀ P A_CL = Q is chosen on both, each set weighing the same
 (:func:`arm_imitation.koopman.lyapunov_weight.fit_weight`). The policy's torque does not change; only
 V = φ(x)ᵀ P φ(x), its certificate and what reads V do.
 """
@@ -66,9 +66,8 @@ def fit_lyapunov(model, config: dict, plant, cases, samples: int, starts: int, e
     sets = {"tube": plant_steps(plant, policy, *sample_tube(plant, cases, tube))}
     if starts > 0:
         sets["rollouts"] = rollout_steps(plant, policy, cases, starts)
-    z0, z1 = (np.concatenate([zs[i] for zs in sets.values()]) for i in (0, 1))
     A_cl = model.matrices()[3][0].detach().numpy()
-    Q = fit_weight(A_cl, z0, z1, WeightFitConfig(eps=eps))
+    Q = fit_weight(A_cl, list(sets.values()), WeightFitConfig(eps=eps))
     model.set_lyapunov_weight(torch.from_numpy(Q)[None])
     P_I, P_Q = lyapunov_P(A_cl), lyapunov_P(A_cl, Q)
     record = {
