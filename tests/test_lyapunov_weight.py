@@ -11,7 +11,7 @@ from train_fixtures import tiny_settings
 
 from arm_imitation.errors import ConfigError, DataShapeError
 from arm_imitation.koopman.converse import lyapunov_P
-from arm_imitation.koopman.lyapunov_weight import WeightFitConfig, fit_weight, gram
+from arm_imitation.koopman.lyapunov_weight import WeightFitConfig, doubling_passes, fit_weight, lyapunov_sum
 from arm_imitation.koopman.m2 import M2, M2Config
 from arm_imitation.learn.metrics import certificate_json, certificate_problems
 
@@ -22,27 +22,23 @@ def _schur(rng, N, rho):
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_the_gram_map_is_the_series_and_pairs_q_with_p(seed):
+def test_the_doubling_sum_is_the_lyapunov_solution_with_any_thread_count(seed):
     rng = np.random.default_rng(seed)
-    N, rho, scale = int(rng.integers(2, 7)), rng.uniform(0.1, 0.95), 10.0 ** rng.uniform(-3, 3)
-    A, Z = _schur(rng, N, rho), scale * rng.normal(size=(5, N))
-    series, term = np.zeros((5, N, N)), np.einsum("bi,bj->bij", Z, Z)
-    for _ in range(2000):
-        series, term = series + term, A @ term @ A.T
-    G = gram(A, Z).numpy()
-    np.testing.assert_allclose(G, series, rtol=1e-8, atol=1e-12 * scale**2)
+    N, rho, scale = int(rng.integers(2, 7)), rng.uniform(0.1, 0.999), 10.0 ** rng.uniform(-3, 3)
+    A = _schur(rng, N, rho)
     M = rng.normal(size=(N, N))
-    Q = M @ M.T + 0.1 * np.eye(N)
-    P = lyapunov_P(A, Q)  # ⟨Q, G(zzᵀ)⟩ = zᵀPz
-    np.testing.assert_allclose(np.einsum("ij,bij->b", Q, G), np.einsum("bi,ij,bj->b", Z, P, Z), rtol=1e-9)
+    Q = scale * (M @ M.T + 0.1 * np.eye(N))
+    passes = doubling_passes(A)
+    P = lyapunov_sum(torch.from_numpy(A), torch.from_numpy(Q), passes).numpy()
+    np.testing.assert_allclose(P, lyapunov_P(A, Q), rtol=1e-7, atol=1e-10 * np.abs(P).max())
+    np.testing.assert_allclose(P - A.T @ P @ A, Q, rtol=1e-7, atol=1e-9 * np.abs(P).max())
     threads = torch.get_num_threads()
     try:
-        torch.set_num_threads(1)
-        one = gram(A, Z).numpy()
         torch.set_num_threads(2)
-        np.testing.assert_array_equal(gram(A, Z).numpy(), one)  # the same bits with any thread count
+        again = lyapunov_sum(torch.from_numpy(A), torch.from_numpy(Q), passes).numpy()
     finally:
         torch.set_num_threads(threads)
+    np.testing.assert_array_equal(again, P)
 
 
 def _shear_plant(rng, N=4, n=600):

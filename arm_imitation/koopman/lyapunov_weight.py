@@ -11,8 +11,8 @@ and which of them do depends on Q. Since P is linear in Q,
 so asking V to fall on observed steps is a linear classification of the rows in the cone of Q ≻ 0.
 :func:`fit_weight` solves a smooth version of it: Q = (1 − ε) LLᵀ/‖L‖²_F + (ε/N) I (trace 1, λmin
 ≥ ε/N, so the model's certificate stays strict), with L minimising the sum over sets of steps of each
-set's mean softplus of the relative change (V(z⁺) − V(z)) / (τ V(z)), by Adam from L = I. Pure
-maths: no simulator here.
+set's mean softplus of the relative change (V(z⁺) − V(z)) / (τ V(z)), by Adam from L = I, with P
+from Q by doubling (:func:`lyapunov_sum`). Pure maths: no simulator here.
 """
 
 from __future__ import annotations
@@ -40,19 +40,25 @@ class WeightFitConfig:
             raise ConfigError(f"need eps in (0, 1], temperature > 0, iters >= 1, lr > 0; got {self}")
 
 
-def gram(A: np.ndarray, Z: np.ndarray) -> torch.Tensor:
-    """G(z zᵀ) = Σ_k Aᵏ z zᵀ (Aᵀ)ᵏ for each row z of Z (n, N): (n, N, N), for a Schur A (N, N), by
-    doubling (S ← S + Aⱼ S Aⱼᵀ, Aⱼ₊₁ = Aⱼ², each pass doubling the terms summed) until Aⱼ vanishes:
-    small matrix products only, so the result does not depend on the number of threads."""
-    Aj = torch.as_tensor(np.asarray(A, dtype=np.float64))
-    z = torch.as_tensor(np.asarray(Z, dtype=np.float64))
-    S = z[:, :, None] * z[:, None, :]
-    for _ in range(64):
-        S = S + Aj @ S @ Aj.T
+def doubling_passes(A: np.ndarray, tol: float = 1e-17, most: int = 64) -> int:
+    """Passes of :func:`lyapunov_sum` after which Aᵏ, k ≥ 2^passes, has vanished (max |entry| ≤ tol)."""
+    Aj = np.asarray(A, dtype=np.float64)
+    for j in range(1, most + 1):
         Aj = Aj @ Aj
-        if not float(Aj.abs().max()) > 1e-17:
-            break
-    return S
+        if not np.abs(Aj).max() > tol:
+            return j
+    return most
+
+
+def lyapunov_sum(A: torch.Tensor, Q: torch.Tensor, passes: int) -> torch.Tensor:
+    """P = Σ_{k < 2^passes} (Aᵀ)ᵏ Q Aᵏ (the solution of P − AᵀPA = Q once Aᵏ has vanished) by doubling,
+    P ← P + AⱼᵀPAⱼ, Aⱼ₊₁ = Aⱼ²: (N, N) matrix products only, differentiable in Q, and the same bits
+    whatever the number of threads."""
+    P, Aj = Q, A
+    for _ in range(passes):
+        P = P + Aj.T @ P @ Aj
+        Aj = Aj @ Aj
+    return P
 
 
 def _weight(L: torch.Tensor, eps: float) -> torch.Tensor:
@@ -68,19 +74,19 @@ def fit_weight(A: np.ndarray, steps, cfg: WeightFitConfig = WeightFitConfig()) -
     N = A.shape[0]
     if not np.abs(np.linalg.eigvals(A)).max() < 1:
         raise ConfigError("the closed loop A must be Schur stable (spectral radius < 1) to weigh its certificate")
-    terms = []
+    sets = []
     for z0, z1 in steps:
         if z0.shape != z1.shape or z0.ndim != 2 or z0.shape[1] != N:
             raise DataShapeError(f"z0 and z1 must both be (n, {N}), got {z0.shape} and {z1.shape}")
         ok = np.all(np.isfinite(z0), axis=1) & np.all(np.isfinite(z1), axis=1)
         if ok.any():
-            G0 = gram(A, z0[ok])
-            terms.append((G0, gram(A, z1[ok]) - G0))
+            sets.append((torch.from_numpy(z0[ok]), torch.from_numpy(z1[ok])))
+    A_t, passes = torch.from_numpy(np.asarray(A, dtype=np.float64)), doubling_passes(A)
     L = torch.eye(N, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.Adam([L], lr=cfg.lr)
-    for _ in range(cfg.iters if terms else 0):
-        Q = _weight(L, cfg.eps)
-        loss = sum(_softplus_change(G0, D, Q, cfg.temperature) for G0, D in terms)
+    for _ in range(cfg.iters if sets else 0):
+        P = lyapunov_sum(A_t, _weight(L, cfg.eps), passes)
+        loss = sum(_softplus_change(P, z0, z1, cfg.temperature) for z0, z1 in sets)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -88,7 +94,7 @@ def fit_weight(A: np.ndarray, steps, cfg: WeightFitConfig = WeightFitConfig()) -
     return 0.5 * (Q + Q.T)
 
 
-def _softplus_change(G0: torch.Tensor, D: torch.Tensor, Q: torch.Tensor, temperature: float) -> torch.Tensor:
-    """mean softplus((V(z⁺) − V(z)) / (τ V(z))) over one set of steps, V(z) = ⟨Q, G0⟩, V(z⁺) − V(z) = ⟨Q, D⟩."""
-    rel = (D * Q).sum((1, 2)) / (G0 * Q).sum((1, 2)).clamp_min(1e-300)
-    return torch.nn.functional.softplus(rel / temperature).mean()
+def _softplus_change(P: torch.Tensor, z0: torch.Tensor, z1: torch.Tensor, temperature: float) -> torch.Tensor:
+    """mean softplus((V(z1) − V(z0)) / (τ V(z0))) over one set of steps, V(z) = zᵀPz."""
+    v0, v1 = ((z0 @ P) * z0).sum(-1), ((z1 @ P) * z1).sum(-1)
+    return torch.nn.functional.softplus((v1 - v0) / (temperature * v0.clamp_min(1e-300))).mean()
