@@ -30,7 +30,7 @@ class WeightFitConfig:
     """eps: share of the identity in Q (λmin(Q) ≥ eps/N); temperature τ of the softplus (relative
     change of V); iters and lr of Adam."""
 
-    eps: float = 1e-3
+    eps: float = 1e-4
     temperature: float = 0.02
     iters: int = 400
     lr: float = 0.02
