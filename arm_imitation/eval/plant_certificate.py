@@ -65,6 +65,12 @@ def _quad(z: np.ndarray, P: np.ndarray) -> np.ndarray:
     return np.einsum("bi,ij,bj->b", z, P, z)
 
 
+def decrease_fraction(P: np.ndarray, z0: np.ndarray, z1: np.ndarray) -> float:
+    """Fraction of the steps z0 → z1 (n, N) with V(z1) < V(z0), V = zᵀPz (a failed, non-finite step: no)."""
+    v0, v1 = _quad(z0, P), _quad(z1, P)
+    return float(np.mean(np.isfinite(v1) & (v1 < v0)))
+
+
 def _ratio(v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(v1), v1 / np.maximum(v0, 1e-300), np.inf)
 
@@ -104,9 +110,9 @@ def _by_radius(plant, policy, cases, cfg: TubeConfig, stated: float) -> dict:
             tube_seed=cfg.tube_seed + 1,
             tube_speed=cfg.tube_speed * r / cfg.tube_radius if cfg.tube_radius else 0.0,
         )
-        z0, z1 = plant_steps(plant, policy, *sample_tube(plant, cases, sub))
-        v0, v1 = _quad(z0, policy.P), _quad(z1, policy.P)
-        out[f"{1e3 * r:g}mm"] = float(np.mean(np.isfinite(v1) & (v1 < v0)))
+        out[f"{1e3 * r:g}mm"] = decrease_fraction(
+            policy.P, *plant_steps(plant, policy, *sample_tube(plant, cases, sub))
+        )
     out[f"{1e3 * cfg.tube_radius:g}mm"] = stated
     return out
 

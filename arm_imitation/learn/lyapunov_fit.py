@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from arm_imitation.eval.config import TubeConfig
-from arm_imitation.eval.plant_certificate import plant_steps, sample_tube
+from arm_imitation.eval.plant_certificate import decrease_fraction, plant_steps, sample_tube
 from arm_imitation.eval.scenarios import ScenarioConfig, build_batch
 from arm_imitation.koopman.converse import lyapunov_P
 from arm_imitation.koopman.lyapunov_weight import WeightFitConfig, fit_weight
@@ -34,11 +34,6 @@ from arm_imitation.sim.engine import EngineConfig, simulate
 SEED = 11
 
 
-def _decrease(P: np.ndarray, z0: np.ndarray, z1: np.ndarray) -> float:
-    v0, v1 = (np.einsum("bi,ij,bj->b", z, P, z) for z in (z0, z1))
-    return float(np.mean(np.isfinite(v1) & (v1 < v0)))
-
-
 def rollout_steps(plant, policy, cases, starts: int, extra_time: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
     """Lifted (z_t, z_{t+1}) (n, N) of every step of the policy's rollouts on the arm from each case's
     start and ``starts − 1`` perturbed starts, the demo's duration plus ``extra_time`` s."""
@@ -46,7 +41,9 @@ def rollout_steps(plant, policy, cases, starts: int, extra_time: float = 1.5) ->
     scenarios = ("nominal", "perturbed") if starts > 1 else ("nominal",)
     z0, z1 = [], []
     for case in cases:
-        res = simulate(plant, policy, build_batch(plant, case, scenarios, cfg, "lyapunov"), EngineConfig(threads=1))
+        res = simulate(
+            plant, policy, build_batch(plant, case, scenarios, cfg, "lyapunov"), EngineConfig(threads=1, lyapunov=False)
+        )
         for i in range(len(res.names)):
             n = int(res.fail_step[i])
             z = policy.lifted(res.q[i, :n], res.qd[i, :n])
@@ -71,7 +68,11 @@ def fit_lyapunov(model, config: dict, plant, cases, samples: int, starts: int, e
     model.set_lyapunov_weight(torch.from_numpy(Q)[None])
     P_I, P_Q = lyapunov_P(A_cl), lyapunov_P(A_cl, Q)
     record = {
-        name: {"steps": len(a), "decrease_identity": _decrease(P_I, a, b), "decrease": _decrease(P_Q, a, b)}
+        name: {
+            "steps": len(a),
+            "decrease_identity": decrease_fraction(P_I, a, b),
+            "decrease": decrease_fraction(P_Q, a, b),
+        }
         for name, (a, b) in sets.items()
     }
     return {**record, "Q_min_eig": float(np.linalg.eigvalsh(Q)[0]), "wall_s": time.perf_counter() - t0}
