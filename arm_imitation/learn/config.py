@@ -120,7 +120,7 @@ class TrainSettings:
         "on-policy aggregation rounds (DAgger) after the first fit (0: none; BC runs them only when the "
         "on-policy episodes feed its imitation, --agg-use both or imit)",
     )
-    round_iters: int | None = option(None, "Adam iterations of each aggregation round ('none': 120 for m2, 240 for bc)")
+    round_iters: int | None = option(None, "Adam iterations of each aggregation round ('none': 60 for m2, 240 for bc)")
     agg_perturbed: int = option(2, "aggregation: perturbed starts per training demo and round")
     agg_pushes: int = option(1, "aggregation: pushes per training demo and round (besides the nominal start)")
     agg_use: str = option(
@@ -229,7 +229,7 @@ def method_defaults(method: str, state: str) -> dict:
     """The values that fields left None take: M2's shorter schedule with the plant simulation term
     (chosen on validation shapes, docs/method.md), BC's longer one without it."""
     if method == "m2":
-        return {"max_iters": 400, "round_iters": 120, "c_plant_sim": 1.0 if state == "joint" else 0.0}
+        return {"max_iters": 400, "round_iters": 60, "c_plant_sim": 1.0 if state == "joint" else 0.0}
     return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0}
 
 
