@@ -155,8 +155,12 @@ class TrainSettings:
         "SIM_HORIZON control periods from recorded states, against the recorded trajectory (0: none; "
         "'none': 1 for m2 in the joint state, else 0)",
     )
-    sim_horizon: int = option(5, "control periods of each plant simulation window")
-    sim_stride: int = option(5, "samples between the starts of two plant simulation windows")
+    sim_horizon: int | None = option(
+        None, "control periods of each plant simulation window ('none': 10 for m2, 5 for bc)"
+    )
+    sim_stride: int | None = option(
+        None, "samples between the starts of two plant simulation windows ('none': 10 for m2, 5 for bc)"
+    )
     sim_substeps: int = option(2, "semi-implicit Euler steps per control period in the plant simulation term")
     plant_jitter: float = option(0.0, "std of the noise moving the plant term's states (normalised units; 0: none)")
     val_demo: int | None = option(
@@ -229,8 +233,9 @@ def method_defaults(method: str, state: str) -> dict:
     """The values that fields left None take: M2's shorter schedule with the plant simulation term
     (chosen on validation shapes, docs/method.md), BC's longer one without it."""
     if method == "m2":
-        return {"max_iters": 400, "round_iters": 60, "c_plant_sim": 1.0 if state == "joint" else 0.0}
-    return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0}
+        sim = {"c_plant_sim": 1.0 if state == "joint" else 0.0, "sim_horizon": 10, "sim_stride": 10}
+        return {"max_iters": 400, "round_iters": 60, **sim}
+    return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0, "sim_horizon": 5, "sim_stride": 5}
 
 
 _FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
