@@ -29,16 +29,17 @@ def test_the_doubling_sum_is_the_lyapunov_solution_with_any_thread_count(seed):
     M = rng.normal(size=(N, N))
     Q = scale * (M @ M.T + 0.1 * np.eye(N))
     passes = doubling_passes(A)
-    P = lyapunov_sum(torch.from_numpy(A), torch.from_numpy(Q), passes).numpy()
-    np.testing.assert_allclose(P, lyapunov_P(A, Q), rtol=1e-7, atol=1e-10 * np.abs(P).max())
-    np.testing.assert_allclose(P - A.T @ P @ A, Q, rtol=1e-7, atol=1e-9 * np.abs(P).max())
     threads = torch.get_num_threads()
     try:
+        torch.set_num_threads(1)
+        P = lyapunov_sum(torch.from_numpy(A), torch.from_numpy(Q), passes).numpy()
         torch.set_num_threads(2)
         again = lyapunov_sum(torch.from_numpy(A), torch.from_numpy(Q), passes).numpy()
     finally:
         torch.set_num_threads(threads)
-    np.testing.assert_array_equal(again, P)
+    np.testing.assert_allclose(P, lyapunov_P(A, Q), rtol=1e-7, atol=1e-10 * np.abs(P).max())
+    np.testing.assert_allclose(P - A.T @ P @ A, Q, rtol=1e-7, atol=1e-9 * np.abs(P).max())
+    np.testing.assert_array_equal(again, P)  # the same bits with one thread and with two
 
 
 def _shear_plant(rng, N=4, n=600):
