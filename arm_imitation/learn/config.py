@@ -233,8 +233,8 @@ def method_defaults(method: str, state: str) -> dict:
     """The values that fields left None take: M2's shorter schedule with the plant simulation term
     (chosen on validation shapes, docs/method.md), BC's longer one without it."""
     if method == "m2":
-        sim = {"c_plant_sim": 1.0 if state == "joint" else 0.0, "sim_horizon": 10, "sim_stride": 10}
-        return {"max_iters": 400, "round_iters": 60, **sim}
+        c_plant_sim = 1.0 if state == "joint" else 0.0
+        return {"max_iters": 400, "round_iters": 60, "c_plant_sim": c_plant_sim, "sim_horizon": 10, "sim_stride": 10}
     return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0, "sim_horizon": 5, "sim_stride": 5}
 
 
