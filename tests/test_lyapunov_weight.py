@@ -9,7 +9,7 @@ import pytest
 import torch
 from train_fixtures import tiny_settings
 
-from arm_imitation.errors import ConfigError, DataShapeError
+from arm_imitation.errors import ConfigError, DataShapeError, StabilityError
 from arm_imitation.koopman.converse import lyapunov_P
 from arm_imitation.koopman.lyapunov_weight import WeightFitConfig, doubling_passes, fit_weight, lyapunov_sum
 from arm_imitation.koopman.m2 import M2, M2Config
@@ -87,7 +87,7 @@ def test_fit_weight_refuses_bad_input():
     A, z0, z1 = _shear_plant(np.random.default_rng(0))
     with pytest.raises(DataShapeError):
         fit_weight(A, [(z0, z1[:, :3])])
-    with pytest.raises(ConfigError, match="Schur"):
+    with pytest.raises(StabilityError, match="Schur"):
         fit_weight(1.2 * np.eye(4), [(z0, z1)])
     with pytest.raises(ConfigError):
         WeightFitConfig(eps=0.0)

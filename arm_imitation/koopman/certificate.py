@@ -14,13 +14,13 @@ import torch
 
 from arm_imitation.errors import ConfigError, StabilityError
 
-from .converse import lyapunov_P
+from .converse import lyapunov_P, spectral_radius
 
 
 def lyapunov_record(A_cl: np.ndarray, Q: np.ndarray | None = None) -> dict:
     """Certificate fields for one matrix A_cl (N, N) in float64, with P − A_clᵀ P A_cl = Q (None: I;
     else Q is stored in the record)."""
-    rho = float(np.abs(np.linalg.eigvals(A_cl)).max())
+    rho = spectral_radius(A_cl)
     rec = {"spectral_radius": rho, "P": None, "P_min_eig": None, "decrease_min_eig": None}
     if Q is not None:
         rec["Q"] = Q.tolist()
@@ -57,7 +57,7 @@ def _m2_records(model) -> list[dict]:
         scale = float(np.linalg.norm(a, 2) + np.linalg.norm(b, 2) * np.linalg.norm(k, 2) + np.linalg.norm(acl, 2))
         rec = lyapunov_record(acl, q)
         rec.update(
-            spectral_radius_open_loop=float(np.abs(np.linalg.eigvals(a)).max()),
+            spectral_radius_open_loop=spectral_radius(a),
             gain_residual=res,
             gain_residual_relative=res / scale if scale > 0 else 0.0,
             A=a.tolist(),

@@ -24,12 +24,22 @@ def _np(a) -> np.ndarray:
     return a.detach().cpu().numpy().astype(np.float64) if isinstance(a, torch.Tensor) else np.asarray(a, np.float64)
 
 
+def spectral_radius(A) -> float:
+    """ρ(A) = max |λ_i(A)| of a square A (N, N)."""
+    return float(np.abs(np.linalg.eigvals(_np(A))).max())
+
+
+def require_schur(A, what: str = "A") -> None:
+    """Raise StabilityError unless ρ(A) < 1; ``what`` names the matrix in the message."""
+    rho = spectral_radius(A)
+    if not rho < 1:
+        raise StabilityError(f"{what} is not Schur stable: spectral radius {rho:.6g} >= 1")
+
+
 def lyapunov_P(A, Q=None) -> np.ndarray:
     """P with P − AᵀPA = Q (default I): A (N, N) -> P (N, N), symmetric. Raises StabilityError if ρ(A) ≥ 1."""
     A = _np(A)
-    rho = float(np.abs(np.linalg.eigvals(A)).max())
-    if not rho < 1:
-        raise StabilityError(f"A is not Schur stable: spectral radius {rho:.6g} >= 1")
+    require_schur(A)
     Q = np.eye(A.shape[0]) if Q is None else _np(Q)
     with warnings.catch_warnings():  # ill-conditioning is judged by the callers (cond(M) check)
         warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)

@@ -24,6 +24,8 @@ import torch
 
 from arm_imitation.errors import ConfigError, DataShapeError
 
+from .converse import require_schur
+
 
 @dataclass(frozen=True)
 class WeightFitConfig:
@@ -70,10 +72,10 @@ def fit_weight(A: np.ndarray, steps, cfg: WeightFitConfig = WeightFitConfig()) -
     """Q (N, N) (symmetric, trace 1, λmin ≥ eps/N) for which V = zᵀPz, P − AᵀPA = Q, falls on as many
     of the observed steps as the smooth objective of the module docstring finds. ``steps``: one or
     more sets (z0, z1) of steps z0 → z1 (n, N); each set's mean enters the objective with the same
-    weight, whatever its size. Rows that are not finite are left out. A (N, N) must be Schur (ρ < 1)."""
+    weight, whatever its size. Rows that are not finite are left out. Raises StabilityError unless
+    A (N, N) is Schur (ρ < 1)."""
     N = A.shape[0]
-    if not np.abs(np.linalg.eigvals(A)).max() < 1:
-        raise ConfigError("the closed loop A must be Schur stable (spectral radius < 1) to weigh its certificate")
+    require_schur(A, "the closed loop A whose certificate is weighed")
     sets = []
     for z0, z1 in steps:
         if z0.shape != z1.shape or z0.ndim != 2 or z0.shape[1] != N:

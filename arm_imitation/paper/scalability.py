@@ -33,7 +33,7 @@ import torch
 
 from arm_imitation.errors import ConfigError, StabilityError
 from arm_imitation.koopman.alpha import AlphaConfig
-from arm_imitation.koopman.converse import least_squares_AB, lqr_gain
+from arm_imitation.koopman.converse import least_squares_AB, lqr_gain, spectral_radius
 from arm_imitation.koopman.m2 import M2, M2Config
 
 METHODS = ("ours", "pgd")
@@ -176,7 +176,7 @@ def _iterate(method: str, demo: Demo, cfg: StudyConfig, setup: float, step, gain
         errors.append(relative_imitation_error(gain(), X, UL))
         times.append(spent)
     K = gain()
-    rho = float(np.abs(np.linalg.eigvals(demo.A + demo.B @ K)).max())
+    rho = spectral_radius(demo.A + demo.B @ K)
     return RunResult(
         method, demo.A.shape[0], errors[-1] <= cfg.tol, len(errors) - 1, spent, setup, errors[-1], rho, errors, times
     )
