@@ -99,7 +99,10 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
             assert 0 <= s["converged"] <= s["n"] and 0 <= s["diverged"] <= s["n"]
     m2 = next(r for r in res["records"] if r["method"] == "m2_coupling")
     assert m2["scenarios"]["nominal"]["lyapunov_checked"] == 1 and m2["plant_check"]["rho_model"] < 1
+    nominal = m2["scenarios"]["nominal"]
+    assert nominal["lyapunov_checked_converged"] == nominal["converged"]
     table = (out / "table.md").read_text()
+    assert "V monotone (converged)" in table
     assert "| Angle | vertical | bc |" in table and "all/m2_coupling" in table
     assert res["paired_vs_bc"]["m2_coupling"]["n"] == 1 and "Paired against BC" in table
     handover = res["records"][1]["scenarios"]

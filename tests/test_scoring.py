@@ -167,3 +167,22 @@ def test_aggregate_counts_and_failures_rank_worst():
     assert (agg["n"], agg["converged"], agg["diverged"], agg["sim_failed"]) == (3, 2, 1, 1)
     assert agg["nse_task_median"] == 0.3  # the failure counts as +inf, so the median is the larger value
     assert aggregate(recs[1:2])["nse_task_median"] is None
+    assert "lyapunov_checked" not in agg  # no rollout carried a verdict
+
+
+def test_aggregate_counts_monotone_rollouts_of_all_and_of_converged():
+    verdicts = [(True, True), (True, False), (False, True), (False, False), (True, None)]
+    recs = [
+        {
+            "converged": c,
+            "diverged": not c,
+            "sim_failed": False,
+            "nse_task": 0.1,
+            "nse_state": 0.1,
+            "lyapunov_monotone": m,
+        }
+        for c, m in verdicts
+    ]
+    agg = aggregate(recs)
+    assert (agg["lyapunov_monotone"], agg["lyapunov_checked"]) == (2, 4)
+    assert (agg["lyapunov_monotone_converged"], agg["lyapunov_checked_converged"]) == (1, 2)

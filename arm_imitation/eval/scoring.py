@@ -222,8 +222,11 @@ def aggregate(records: list[dict], seed: int = 0) -> dict:
     }
     for key in ("nse_state", "nse_task", "path_rms_mm", "dtw_mm", "final_dist_mm"):
         out.update(_median_block(records, key, seed))
-    mono = [r["lyapunov_monotone"] for r in records if r.get("lyapunov_monotone") is not None]
-    if mono:
-        out["lyapunov_monotone"] = sum(mono)
-        out["lyapunov_checked"] = len(mono)
+    judged = [r for r in records if r.get("lyapunov_monotone") is not None]
+    if judged:
+        conv = [r for r in judged if r["converged"]]
+        out["lyapunov_monotone"] = sum(r["lyapunov_monotone"] for r in judged)
+        out["lyapunov_checked"] = len(judged)
+        out["lyapunov_monotone_converged"] = sum(r["lyapunov_monotone"] for r in conv)
+        out["lyapunov_checked_converged"] = len(conv)
     return out

@@ -79,13 +79,21 @@ def diagnostic_cells(rs: list[dict]) -> list[str]:
 DIAGNOSTIC_HEAD = ["model CL nse", "plant vs model nse", "mismatch ≈ expert", "failure classes", "plant cert (pass)"]
 
 
+def _monotone(rs: list[dict], scenarios: tuple[str, ...], which: str) -> str:
+    """'k/n' rollouts along which V is monotone, summed over jobs and scenarios (``which`` "": of all
+    judged rollouts; "_converged": of the converged ones); "-" when none was judged."""
+    per = [r["scenarios"][s] for r in rs for s in scenarios]
+    k, n = (sum(p.get(f"lyapunov_{key}{which}") or 0 for p in per) for key in ("monotone", "checked"))
+    return f"{k}/{n}" if any(p.get(f"lyapunov_checked{which}") is not None for p in per) else "-"
+
+
 def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
     """Per shape × variant × method row: nominal median nse_task, converged k/n per scenario, plant ρ,
     the diagnostics (:func:`diagnostic_cells`) and the training cost."""
     head = (
         ["shape", "variant", "method", "nominal nse_task"]
         + [f"{s} conv" for s in scenarios]
-        + ["V monotone", "plant ρ (pass)", "ρ(A_CL)"]
+        + ["V monotone", "V monotone (converged)", "plant ρ (pass)", "ρ(A_CL)"]
         + DIAGNOSTIC_HEAD
         + ["train s", "ms/it (whole fit)"]
     )
@@ -97,14 +105,7 @@ def table_md(records: list[dict], scenarios: tuple[str, ...]) -> str:
         cells = [shape, variant, method, _fmt(float(np.median([nominal_nse(r) for r in rs])))]
         for s in scenarios:
             cells.append(f"{sum(r['scenarios'][s]['converged'] for r in rs)}/{sum(r['scenarios'][s]['n'] for r in rs)}")
-        mono = [
-            (r["scenarios"][s].get("lyapunov_monotone"), r["scenarios"][s].get("lyapunov_checked"))
-            for r in rs
-            for s in scenarios
-        ]
-        cells.append(
-            f"{sum(m or 0 for m, _ in mono)}/{sum(c or 0 for _, c in mono)}" if any(c for _, c in mono) else "-"
-        )
+        cells += [_monotone(rs, scenarios, ""), _monotone(rs, scenarios, "_converged")]
         rho = [r["plant_check"]["rho_plant"] for r in rs]
         cells.append(
             "n/a" if None in rho else f"{np.median(rho):.4f} ({sum(r['plant_check']['passed'] for r in rs)}/{len(rs)})"
@@ -136,6 +137,7 @@ def overall(records: list[dict], scenarios: tuple[str, ...]) -> dict:
             "ci95": [lo, hi],
             "converged": conv,
             "plant_passed": [sum(r["plant_check"]["passed"] for r in rs), len(rs)],
+            "v_monotone": {"all": _monotone(rs, scenarios, ""), "converged": _monotone(rs, scenarios, "_converged")},
             "diagnostics": dict(zip(DIAGNOSTIC_HEAD, diagnostic_cells(rs))),
             "train_s_median": float(np.median([r["train_s"] for r in rs])),
         }
@@ -192,7 +194,7 @@ def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
     head = (
         ["variant/method", "jobs", "median nominal nse_task [95% CI]"]
         + [f"{s} conv" for s in scenarios]
-        + ["plant pass"]
+        + ["plant pass", "V monotone", "V monotone (converged)"]
         + DIAGNOSTIC_HEAD
         + ["median train s"]
     )
@@ -201,7 +203,7 @@ def overall_md(block: dict, scenarios: tuple[str, ...]) -> str:
         lo, hi = b["ci95"]
         cells = [k, str(b["n_jobs"]), f"{_fmt(b['nse_task_nominal_median'])} [{_fmt(lo)}, {_fmt(hi)}]"]
         cells += [f"{c}/{n}" for c, n in (b["converged"][s] for s in scenarios)]
-        cells.append("{}/{}".format(*b["plant_passed"]))
+        cells += ["{}/{}".format(*b["plant_passed"]), *b["v_monotone"].values()]
         cells += [b["diagnostics"][h] for h in DIAGNOSTIC_HEAD] + [f"{b['train_s_median']:.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -14,13 +14,15 @@ DIAGNOSTIC_KEYS = (
     "final_dist_mm_median",
 )
 """Aggregate fields of the evaluation's diagnostics carried into a job's record (where present)."""
+LYAPUNOV_KEYS = ("lyapunov_monotone", "lyapunov_checked", "lyapunov_monotone_converged", "lyapunov_checked_converged")
+"""Counts of rollouts along which V = zᵀPz is monotone, of all judged and of the converged ones."""
 CERTIFICATE_KEYS = ("decrease_fraction", "worst_ratio", "median_ratio", "model_median_ratio", "by_radius", "roa")
 
 
 def _scenario_summary(a: dict) -> dict:
     keys = ("n", "converged", "diverged", "nse_task_median", "nse_state_median")
     out = {k: a[k] for k in keys}
-    out.update(lyapunov_monotone=a.get("lyapunov_monotone"), lyapunov_checked=a.get("lyapunov_checked"))
+    out.update({k: a.get(k) for k in LYAPUNOV_KEYS})
     out.update({k: a[k] for k in DIAGNOSTIC_KEYS if k in a})
     return out
 
