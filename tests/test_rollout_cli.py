@@ -63,6 +63,9 @@ def test_cli_subprocess_m2_vs_bc(tmp_path):
     assert "m2-coupling+handover: rollouts handed to the goal regulator: nominal " in proc.stdout
     assert " (why: " in proc.stdout
     assert "plant cert" in proc.stdout and rows["m2-coupling"].split("|")[-1].strip() != "-"
+    assert "V monotone" in proc.stdout and rows["bc"].split("|")[-3].strip() == "-"  # BC has no V
+    k, n = map(int, rows["m2-coupling"].split("|")[-3].split("/"))
+    assert 0 <= k <= n
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["scenarios"]) == {"nominal", "perturbed", "pushes", "mismatch"}
     counts = {"nominal": 1, "perturbed": 2, "pushes": 2, "mismatch": 4}

@@ -168,7 +168,8 @@ def _num(x, fmt: str = "{:.3g}") -> str:
 
 
 def _extra_cells(comparison: dict, plant_checks: dict, label: str) -> str:
-    """model nse (vs plant), mismatch vs expert, plant ρ (pass) and plant certificate of one label."""
+    """model nse (vs plant), mismatch vs expert, V monotone of the converged rollouts, plant ρ (pass) and
+    plant certificate of one label."""
     nom, mis = comparison.get("nominal", {}).get(label, {}), comparison.get("mismatch", {}).get(label, {})
     model = f"{_num(nom.get('model_nse_task_median'))} ({_num(nom.get('model_vs_plant_nse_state_median'))})"
     within, settles = mis.get("within_tol_of_expert"), mis.get("final_dist_mm_median")
@@ -184,7 +185,11 @@ def _extra_cells(comparison: dict, plant_checks: dict, label: str) -> str:
     certs = [c["plant_certificate"] for c in checks if c.get("plant_certificate", {}).get("passed") is not None]
     cert = "-" if not certs else f"{np.median([c['decrease_fraction'] for c in certs]):.2f} "
     cert += f"({sum(c['passed'] for c in certs)}/{len(certs)})" if certs else ""
-    return f" | {model:>15s} | {vs_expert:>14s} | {rho:>15s} | {cert}"
+    per = [comparison[s].get(label, {}) for s in comparison]
+    judged = [p for p in per if p.get("lyapunov_checked_converged") is not None]
+    k, n = (sum(p[f"lyapunov_{key}_converged"] for p in judged) for key in ("monotone", "checked"))
+    mono = f"{k}/{n}" if judged else "-"
+    return f" | {model:>15s} | {vs_expert:>14s} | {mono:>11s} | {rho:>15s} | {cert}"
 
 
 def _print_table(metrics: dict) -> None:
@@ -193,7 +198,8 @@ def _print_table(metrics: dict) -> None:
     expert = metrics.get("expert") or {"policies": [], "aggregate": {}}
     scen = [s for s in SCENARIOS if s in comparison]
     head = f"{'policy':24s}" + "".join(f" | {s:>28s}" for s in scen)
-    head += f" | {'model nse (plant)':>15s} | {'mismatch~expert':>14s} | {'plant ρ (pass)':>15s} | plant cert (pass)"
+    head += f" | {'model nse (plant)':>15s} | {'mismatch~expert':>14s} | {'V monotone':>11s} | {'plant ρ (pass)':>15s}"
+    head += " | plant cert (pass)"
     print(head + "\n" + "-" * len(head))
     for label in metrics["policies"]:
         cells = "".join(_cell(comparison[s].get(label)) for s in scen)
@@ -213,7 +219,8 @@ def _print_table(metrics: dict) -> None:
         "cells: converged/n, diverged, median nse_task (failures count as inf); model nse: the model's own "
         "closed loop vs the demo (nse_task), in brackets the plant vs the model (nse_state); mismatch~expert: "
         "mismatch rollouts ending within the tolerance of where the expert settles (median mm; for the expert: "
-        "its median distance from the goal); plant cert: "
+        "its median distance from the goal); V monotone: converged rollouts along which zᵀPz never rises by more "
+        "than the criteria's tolerance per period; plant cert: "
         "fraction of tube states where V decreases over one real period (passed runs)"
     )
 
