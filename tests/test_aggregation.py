@@ -146,11 +146,13 @@ def test_rounds_with_validation_and_the_evaluation_diagnostics(tmp_path, method)
                       alpha_bound=True, rest_per_demo=1, agg_perturbed=1, agg_pushes=0, lr_schedule="cosine",
                       c_gain=0.1, gain_samples=16, agg_use="ident" if method == "m2" else "both",
                       val_pushes=1, c_plant=1.0 if method == "m2" else 0.0,
-                      plant_samples=32, c_plant_sim=0.5, sim_horizon=2)  # fmt: skip
+                      plant_samples=32, c_plant_sim=0.5, sim_horizon=2,
+                      c_plant_lyap=0.5 if method == "m2" else 0.0)  # fmt: skip
     code, m = train(s)
     assert code == 0 and len(m["rounds"]) == 2 and m["rounds"][0]["collected_episodes"] == 2
     assert {v["n_rollouts"] for v in m["validation"]} == {1 + 4 + 1}  # nominal, 4 perturbed starts, a push
     assert ("plant" in m["loss_history"][-1]) == (method == "m2") and "plant_sim" in m["loss_history"][-1]
+    assert ("plant_lyap" in m["loss_history"][-1]) == (method == "m2")
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["data"]["holdout"] == [2] and cfg["data"]["validation"] == [1] and cfg["data"]["train_demos"] == [0]
     assert cfg["training"]["rounds"] == 1 and m["selected"]["score"] == min(v["score"] for v in m["validation"])

@@ -26,7 +26,7 @@ GAIN_WHERE = ("all", "rest")
 ALPHA_DYNAMICS = ("none", "computed_torque")
 LYAPUNOV_QS = ("identity", "plant")
 
-LOSS_WEIGHTS = ("c1", "c2", "c3", "c4", "c_cl_ms", "c_id_ms", "c_gain", "c_plant", "c_plant_sim")
+LOSS_WEIGHTS = ("c1", "c2", "c3", "c4", "c_cl_ms", "c_id_ms", "c_gain", "c_plant", "c_plant_sim", "c_plant_lyap")
 
 
 @dataclass(frozen=True)
@@ -162,6 +162,12 @@ class TrainSettings:
         None, "samples between the starts of two plant simulation windows ('none': 10 for m2, 5 for bc)"
     )
     sim_substeps: int = option(2, "semi-implicit Euler steps per control period in the plant simulation term")
+    c_plant_lyap: float = option(
+        0.0,
+        "M2: weight of the plant Lyapunov term, the mean over the plant simulation windows' control periods "
+        "of τ·softplus(ΔV / (τ V)), V = φᵀPφ along the arm's closed-form closed loop (0: none)",
+    )
+    lyap_tau: float = option(0.005, "temperature τ of the plant Lyapunov term (relative change of V per period)")
     plant_jitter: float = option(0.0, "std of the noise moving the plant term's states (normalised units; 0: none)")
     val_demo: int | None = option(
         -1,
@@ -264,8 +270,10 @@ def _check_counts(s: TrainSettings) -> None:
     bad += ["state joint with c_gain > 0 (gain labels are joint-space)"] if s.c_gain > 0 and s.state != "joint" else []
     if s.c_plant_sim > 0 and s.state != "joint":
         bad += ["state joint with c_plant_sim > 0 (the closed-form arm is in joints)"]
-    if s.c_plant > 0 and (s.method != "m2" or s.state != "joint"):
-        bad += ["method m2 with state joint for c_plant > 0 (the closed-form arm is in joints)"]
+    for name in ("c_plant", "c_plant_lyap"):
+        if getattr(s, name) > 0 and (s.method != "m2" or s.state != "joint"):
+            bad += [f"method m2 with state joint for {name} > 0 (the closed-form arm is in joints)"]
+    bad += ["lyap_tau > 0"] if not s.lyap_tau > 0 else []
     if s.method == "m2" and s.alpha_dynamics != "none":
         bad += ["alpha_dynamics none with state task (the inverse dynamics is in joints)"] if s.state != "joint" else []
         bad += ["alpha_dynamics none with alpha_bound"] if s.alpha_bound else []

@@ -17,6 +17,13 @@ J_plant_sim is the multi-step statement about imitation: from recorded states of
 applied torque is the expert's (``sim_win_idx`` of :func:`arm_imitation.learn.batches.masked_batch`),
 the arm's closed loop under the policy for H control periods should follow the recorded path. The
 paper's terms and J_plant speak of the model; this one speaks of the arm where the demonstrations go.
+
+J_plant_lyap is the multi-step statement about the certificate, on the same windows (M2):
+
+    J_plant_lyap = mean_w mean_{t<H} τ·softplus(((V(x̂_{w,t+1}) − V(x̂_{w,t})) / V(x̂_{w,t})) / τ),
+
+V(x) = φ(x)ᵀPφ(x) with P − A_CLᵀPA_CL = Q, Q the model's current Lyapunov weight (the identity
+while training), so it asks V to fall along the arm's closed loop, not only along the model's.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from arm_imitation.koopman.lyapunov_weight import doubling_passes, lyapunov_sum
 from arm_imitation.koopman.rollout import apply_matrix
 from arm_imitation.task.dynamics import RigidArm
 
@@ -85,15 +93,60 @@ def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
     return (err**2).sum(-1).mean(-1)
 
 
+def arm_windows(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """The arm's closed loop x̂_{w,t}, t = 0..H, from the windows' first states, and its J_plant_sim:
+    ``torque`` maps x_n (E, W, 4) to u_n (E, W, 2); X (E, T, 4) the batch's normalised states; idx
+    (W, H+1), H ≥ 1, window sample indices -> (H + 1 tensors (E, W, 4), J_plant_sim (E,))."""
+    H = idx.shape[1] - 1
+    x = X[:, idx[:, 0]]
+    traj, total = [x], torch.zeros(X.shape[0], dtype=X.dtype)
+    for j in range(1, H + 1):
+        x = step(x, torque(x))
+        traj.append(x)
+        total = total + ((x - X[:, idx[:, j]]) ** 2).sum(-1).mean(-1)
+    return traj, total / H
+
+
+def lyapunov_rise(model, traj: list[torch.Tensor], tau: float) -> torch.Tensor:
+    """(E,) J_plant_lyap of the module docstring along ``traj`` (:func:`arm_windows`: H + 1 ≥ 2 states
+    (E, W, 4)) for an M2 ``model``; differentiable in φ, A_CL (through P) and the states."""
+    A_cl, Q = model.matrices()[3], model.lyapunov_weight()
+    passes = max(doubling_passes(a.detach().numpy()) for a in A_cl)
+    P = torch.stack([lyapunov_sum(A_cl[e], Q[e], passes) for e in range(A_cl.shape[0])])
+    V = [torch.einsum("ewi,eij,ewj->ew", z, P, z) for z in map(model.encode, traj)]
+    rise = [tau * torch.nn.functional.softplus((v1 - v0) / (tau * v0)) for v0, v1 in zip(V, V[1:])]
+    return torch.stack(rise, -1).mean((-2, -1))
+
+
 def plant_sim_loss(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """(E,) J_plant_sim of the module docstring: ``torque`` maps x_n (E, W, 4) to u_n (E, W, 2);
     X (E, T, 4) the batch's normalised states; idx (W, H+1) window sample indices (0 without windows)."""
-    H = idx.shape[1] - 1
-    if idx.shape[0] == 0 or H < 1:
+    if idx.shape[0] == 0 or idx.shape[1] < 2:
         return torch.zeros(X.shape[0], dtype=X.dtype)
-    x = X[:, idx[:, 0]]
-    total = torch.zeros(X.shape[0], dtype=X.dtype)
-    for j in range(1, H + 1):
-        x = step(x, torque(x))
-        total = total + ((x - X[:, idx[:, j]]) ** 2).sum(-1).mean(-1)
-    return total / H
+    return arm_windows(torque, step, X, idx)[1]
+
+
+@dataclass(frozen=True)
+class SimTerms:
+    """J_plant_sim and J_plant_lyap on one rollout of the windows idx (W, H+1) of X (E, T, 4), each
+    with its weight (a term of weight 0 is not computed); ``model`` (an M2) is needed for J_plant_lyap."""
+
+    step: PlantStep
+    X: torch.Tensor
+    idx: torch.Tensor
+    c_sim: float
+    c_lyap: float = 0.0
+    tau: float = 0.005
+    model: object = None
+
+    def __call__(self, torque) -> dict[str, tuple[float, torch.Tensor]]:
+        """{"plant_sim" / "plant_lyap": (weight, value (E,))} of the terms with a weight > 0."""
+        X, idx = self.X, self.idx
+        zero = torch.zeros(X.shape[0], dtype=X.dtype)
+        traj, sim = ([], zero) if idx.shape[0] == 0 or idx.shape[1] < 2 else arm_windows(torque, self.step, X, idx)
+        out = {}
+        if self.c_sim > 0:
+            out["plant_sim"] = (self.c_sim, sim)
+        if self.c_lyap > 0:
+            out["plant_lyap"] = (self.c_lyap, lyapunov_rise(self.model, traj, self.tau) if traj else zero)
+        return out

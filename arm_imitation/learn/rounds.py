@@ -133,7 +133,8 @@ class RoundsTrainer:
         from arm_imitation.learn.plant_loss import PlantStep
 
         s, q_goal = self.s, self.data.plant_facts["q_goal"]
-        steps = {"plant": (s.c_plant, PlantStep.substeps), "plant_sim": (s.c_plant_sim, s.sim_substeps)}
+        sim = s.c_plant_sim + s.c_plant_lyap
+        steps = {"plant": (s.c_plant, PlantStep.substeps), "plant_sim": (sim, s.sim_substeps)}
         return {k: PlantStep.of(self.plant, self.data.norm, q_goal, n) for k, (c, n) in steps.items() if c > 0}
 
     def _batch(self) -> dict:
@@ -143,7 +144,7 @@ class RoundsTrainer:
             cl_windows=(s.cl_window_starts, s.cl_window_step),
             id_horizon=s.id_horizon if s.loss_identification != "one_step" else 0,
             id_stride=s.id_stride,
-            sim_windows=(s.sim_horizon if s.c_plant_sim > 0 else 0, s.sim_stride),
+            sim_windows=(s.sim_horizon if s.c_plant_sim + s.c_plant_lyap > 0 else 0, s.sim_stride),
             lead_tol=s.lead_tol,
             lead_label=s.lead_label,
         )
@@ -164,30 +165,31 @@ class RoundsTrainer:
 
         def with_extra() -> dict:
             terms, torque = base(), self.kind.torque_fn(self.model)
-            for name, (weight, term) in extra.items():
-                terms[name] = term(torque)
-                terms["total"] = terms["total"] + weight * terms[name]
+            for term in extra:
+                for name, (weight, value) in term(torque).items():
+                    terms[name] = value
+                    terms["total"] = terms["total"] + weight * value
             return terms
 
         return with_extra
 
-    def _extra_terms(self) -> dict:
-        """{name: (weight, term)} of the terms beyond the policy kind's loss on the current batch; a term
-        maps the policy's current torque function (``torque_fn``) to its value (E,)."""
+    def _extra_terms(self) -> list:
+        """The terms beyond the policy kind's loss on the current batch: functions of the policy's
+        current torque function (``torque_fn``) that return {name: (weight, value (E,))}."""
         from arm_imitation.learn import plant_loss
 
         s, model, b = self.s, self.model, self.batch
-        extra = {}
+        extra = []
         if self.gains is not None:
             from arm_imitation.learn.gain_labels import gain_loss
 
-            extra["gain"] = (s.c_gain, lambda torque: gain_loss(torque, self.gains))
+            extra.append(lambda torque: {"gain": (s.c_gain, gain_loss(torque, self.gains))})
         if s.c_plant > 0:
             X = plant_loss.tube_states(b, s.plant_samples, s.seed, s.plant_jitter)
-            extra["plant"] = (s.c_plant, lambda _: plant_loss.plant_loss(model, self.plant_steps["plant"], X))
-        if s.c_plant_sim > 0:
+            extra.append(lambda _: {"plant": (s.c_plant, plant_loss.plant_loss(model, self.plant_steps["plant"], X))})
+        if s.c_plant_sim + s.c_plant_lyap > 0:
             step, X, idx = self.plant_steps["plant_sim"], b["X"][:, 0], b["sim_win_idx"]
-            extra["plant_sim"] = (s.c_plant_sim, lambda torque: plant_loss.plant_sim_loss(torque, step, X, idx))
+            extra.append(plant_loss.SimTerms(step, X, idx, s.c_plant_sim, s.c_plant_lyap, s.lyap_tau, model))
         return extra
 
     def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:

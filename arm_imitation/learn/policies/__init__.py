@@ -51,6 +51,7 @@ PAPER_RECIPE: dict = {
     "c_gain": 0.0,
     "c_plant": 0.0,
     "c_plant_sim": 0.0,
+    "c_plant_lyap": 0.0,
     "lead_tol": 0.0,
     "val_demo": None,
     "lyapunov_q": "identity",
