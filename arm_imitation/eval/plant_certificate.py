@@ -20,6 +20,10 @@ clipped torque, zero-order hold) and reports
   (speed bound scaled alike); ``cond_P``;
 * ``rate_P``: the same test with another valid certificate of the same A_CL, P_γ − A_CLᵀP_γA_CL/γ² = I
   with γ = (1 + ρ(A_CL))/2, for which V(A_CL z) ≤ γ² V(z) for every z (a uniform decrease margin).
+* ``demo_V``: per evaluated demo, V along the demonstration as recorded (no simulation): the largest
+  rise over one period relative to its first value, max_t (V_{t+1} − V_t) / V_0, and the fraction of
+  periods in which V rises. A policy that reproduced the demonstration exactly would see these rises
+  along the arm too: they bound what imitation leaves of monotonicity.
 """
 
 from __future__ import annotations
@@ -127,6 +131,16 @@ def _roa(v0: np.ndarray, dec: np.ndarray, policy, cases) -> dict:
     }
 
 
+def _demo_V(policy, cases) -> list[dict]:
+    out = []
+    for c in cases:
+        v = policy.lyapunov(c.q, c.qd)
+        dv = np.diff(v)
+        rise, rising = _num(dv.max() / v[0]), float(np.mean(dv > 0))
+        out.append({"demo": c.index, "max_rel_increase": rise, "rising_fraction": rising})
+    return out
+
+
 def plant_certificate(plant, policy, cases, cfg: TubeConfig | None = None) -> dict:
     """JSON-ready plant section of the certificate of an M2 ``policy`` on ``plant`` around the demo
     cases ``cases`` (see the module docstring); ``passed`` None for a policy without P."""
@@ -152,5 +166,6 @@ def plant_certificate(plant, policy, cases, cfg: TubeConfig | None = None) -> di
         "rate_P": _rate_P(A_cl, z0, z1),
         "cond_P": _num(np.linalg.cond(policy.P)),
         "roa": _roa(v0, dec, policy, cases),
+        "demo_V": _demo_V(policy, cases),
         "passed": bool(frac >= cfg.pass_fraction),
     }

@@ -16,7 +16,15 @@ DIAGNOSTIC_KEYS = (
 """Aggregate fields of the evaluation's diagnostics carried into a job's record (where present)."""
 LYAPUNOV_KEYS = ("lyapunov_monotone", "lyapunov_checked", "lyapunov_monotone_converged", "lyapunov_checked_converged")
 """Counts of rollouts along which V = zᵀPz is monotone, of all judged and of the converged ones."""
-CERTIFICATE_KEYS = ("decrease_fraction", "worst_ratio", "median_ratio", "model_median_ratio", "by_radius", "roa")
+CERTIFICATE_KEYS = (
+    "decrease_fraction",
+    "worst_ratio",
+    "median_ratio",
+    "model_median_ratio",
+    "by_radius",
+    "roa",
+    "demo_V",
+)
 
 
 def _scenario_summary(a: dict) -> dict:
