@@ -46,6 +46,14 @@ def test_the_term_matches_V_from_the_lyapunov_solution_in_numpy(seed):
         assert np.isclose(got[e], _softplus_term(V[1:] / V[:-1], tau).mean(), rtol=1e-9)
 
 
+def test_a_window_at_the_goal_itself_keeps_the_term_finite():
+    model = M2(M2Config(n_models=1, n_x=4, n_u=2, n_z=6, hidden=(5,), seed=2))
+    x = torch.zeros(1, 3, 4, dtype=torch.float64).requires_grad_()  # φ(0) = 0: V = 0
+    value = lyapunov_rise(model, [x, 2 * x, x + 1e-3], 0.005)
+    value.sum().backward()
+    assert torch.isfinite(value).all() and torch.isfinite(x.grad).all() and float(value.detach()) > 0
+
+
 def test_the_term_is_differentiable_in_the_states_and_the_model():
     rng = np.random.default_rng(3)
     model = M2(M2Config(n_models=1, n_x=4, n_u=2, n_z=6, hidden=(5,), seed=3))

@@ -132,6 +132,7 @@ def _roa(v0: np.ndarray, dec: np.ndarray, policy, cases) -> dict:
 
 
 def _demo_V(policy, cases) -> list[dict]:
+    """``demo_V`` of the module docstring: one record per case."""
     out = []
     for c in cases:
         v = policy.lyapunov(c.q, c.qd)

@@ -107,6 +107,10 @@ def arm_windows(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> 
     return traj, total / H
 
 
+V_FLOOR = 1e-12
+"""Floor of V(x̂_{w,t}) in J_plant_lyap's denominator, so a window at the goal itself (V = 0) stays finite."""
+
+
 def lyapunov_rise(model, traj: list[torch.Tensor], tau: float) -> torch.Tensor:
     """(E,) J_plant_lyap of the module docstring along ``traj`` (:func:`arm_windows`: H + 1 ≥ 2 states
     (E, W, 4)) for an M2 ``model``; differentiable in φ, A_CL (through P) and the states."""
@@ -114,7 +118,7 @@ def lyapunov_rise(model, traj: list[torch.Tensor], tau: float) -> torch.Tensor:
     passes = max(doubling_passes(a.detach().numpy()) for a in A_cl)
     P = torch.stack([lyapunov_sum(A_cl[e], Q[e], passes) for e in range(A_cl.shape[0])])
     V = [torch.einsum("ewi,eij,ewj->ew", z, P, z) for z in map(model.encode, traj)]
-    rise = [tau * torch.nn.functional.softplus((v1 - v0) / (tau * v0)) for v0, v1 in zip(V, V[1:])]
+    rise = [tau * torch.nn.functional.softplus((v1 - v0) / (tau * v0.clamp_min(V_FLOOR))) for v0, v1 in zip(V, V[1:])]
     return torch.stack(rise, -1).mean((-2, -1))
 
 
