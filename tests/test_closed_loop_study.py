@@ -101,8 +101,11 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     assert m2["scenarios"]["nominal"]["lyapunov_checked"] == 1 and m2["plant_check"]["rho_model"] < 1
     nominal = m2["scenarios"]["nominal"]
     assert nominal["lyapunov_checked_converged"] == nominal["converged"]
+    (demo,) = m2["plant_certificate"]["demo_V"]
+    assert 0 <= demo["rising_fraction"] <= 1
     table = (out / "table.md").read_text()
-    assert "V monotone (converged)" in table
+    assert "V monotone (converged)" in table and "V rise along demo (monotone)" in table
+    assert f"{100 * demo['max_rel_increase']:.2g} % ({int(demo['max_rel_increase'] <= 1e-3)}/1)" in table
     assert "| Angle | vertical | bc |" in table and "all/m2_coupling" in table
     assert res["paired_vs_bc"]["m2_coupling"]["n"] == 1 and "Paired against BC" in table
     handover = res["records"][1]["scenarios"]

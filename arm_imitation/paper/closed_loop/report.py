@@ -65,18 +65,39 @@ def _plant_cert(rs: list[dict]) -> str:
     return f"{frac:.2f} ({sum(bool(c['passed']) for c in certs)}/{len(certs)})"
 
 
+def _demo_V(rs: list[dict]) -> str:
+    """Median over the runs' held-out demos of V's largest rise along the recorded demo (% of V_0), and
+    how many demos V falls along within the scoring's tolerance."""
+    from arm_imitation.eval.scoring import Criteria
+
+    rises = [d["max_rel_increase"] for r in rs for d in (r.get("plant_certificate") or {}).get("demo_V") or []]
+    if not rises:
+        return "-"
+    ok = sum(x is not None and x <= Criteria().lyapunov_rtol for x in rises)
+    return f"{100 * np.median([np.inf if x is None else x for x in rises]):.2g} % ({ok}/{len(rises)})"
+
+
 def diagnostic_cells(rs: list[dict]) -> list[str]:
-    """model CL nse, plant vs model nse, mismatch within tol of the expert, failure classes, plant cert."""
+    """model CL nse, plant vs model nse, mismatch within tol of the expert, failure classes, plant cert,
+    V along the demos."""
     return [
         _median_of(rs, "model_nse_state_median"),
         _median_of(rs, "model_vs_plant_nse_state_median"),
         _vs_expert(rs),
         _failures(rs),
         _plant_cert(rs),
+        _demo_V(rs),
     ]
 
 
-DIAGNOSTIC_HEAD = ["model CL nse", "plant vs model nse", "mismatch ≈ expert", "failure classes", "plant cert (pass)"]
+DIAGNOSTIC_HEAD = [
+    "model CL nse",
+    "plant vs model nse",
+    "mismatch ≈ expert",
+    "failure classes",
+    "plant cert (pass)",
+    "V rise along demo (monotone)",
+]
 
 
 def _monotone(rs: list[dict], scenarios: tuple[str, ...], which: str) -> str:
