@@ -170,8 +170,9 @@ def test_rounds_with_validation_and_the_evaluation_diagnostics(tmp_path, method)
         assert 0 <= pc["decrease_fraction"] <= 1 and pc["n_samples"] > 100 and isinstance(pc["passed"], bool)
         from arm_imitation.eval.evaluate import load_run
 
-        (case,) = load_run(out, None).cases
-        v = load_run(out, None).policy.lyapunov(case.q, case.qd)
+        run = load_run(out, None)
+        (case,) = run.cases
+        v = run.policy.lyapunov(case.q, case.qd)
         assert pc["demo_V"] == [
             {"demo": 2, "max_rel_increase": np.diff(v).max() / v[0], "rising_fraction": np.mean(np.diff(v) > 0)}
         ]

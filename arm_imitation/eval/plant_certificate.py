@@ -34,6 +34,7 @@ import numpy as np
 
 from arm_imitation.eval.config import TubeConfig
 from arm_imitation.eval.plant_check import one_period
+from arm_imitation.eval.scoring import Criteria, lyapunov_scores
 from arm_imitation.task.kinematics import TwoLinkKinematics
 
 
@@ -136,9 +137,8 @@ def _demo_V(policy, cases) -> list[dict]:
     out = []
     for c in cases:
         v = policy.lyapunov(c.q, c.qd)
-        dv = np.diff(v)
-        rise, rising = _num(dv.max() / v[0]), float(np.mean(dv > 0))
-        out.append({"demo": c.index, "max_rel_increase": rise, "rising_fraction": rising})
+        rise = lyapunov_scores(v, Criteria())["lyapunov_max_rel_increase"]
+        out.append({"demo": c.index, "max_rel_increase": rise, "rising_fraction": float(np.mean(np.diff(v) > 0))})
     return out
 
 

@@ -218,6 +218,10 @@ class TrainSettings:
         training then runs :mod:`arm_imitation.learn.rounds`, else the paper's one loop)."""
         return any(getattr(self, name) != value for name, value in PAPER_RECIPE.items() if name != "max_iters")
 
+    def simulates_plant(self) -> bool:
+        """Whether training rolls out the plant simulation windows (J_plant_sim or J_plant_lyap is on)."""
+        return self.c_plant_sim + self.c_plant_lyap > 0
+
     def aggregation_rounds(self) -> int:
         """The rounds that run: all of ``rounds`` for M2; for BC only when the on-policy episodes feed
         its imitation (``agg_use`` both or imit), since BC has no identification to feed."""

@@ -96,8 +96,11 @@ def plant_loss(model, step: PlantStep, X: torch.Tensor) -> torch.Tensor:
 def arm_windows(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
     """The arm's closed loop x̂_{w,t}, t = 0..H, from the windows' first states, and its J_plant_sim:
     ``torque`` maps x_n (E, W, 4) to u_n (E, W, 2); X (E, T, 4) the batch's normalised states; idx
-    (W, H+1), H ≥ 1, window sample indices -> (H + 1 tensors (E, W, 4), J_plant_sim (E,))."""
+    (W, H+1) window sample indices -> (H + 1 tensors (E, W, 4), J_plant_sim (E,)); without windows
+    (W = 0 or H < 1), no states and J_plant_sim = 0."""
     H = idx.shape[1] - 1
+    if idx.shape[0] == 0 or H < 1:
+        return [], torch.zeros(X.shape[0], dtype=X.dtype)
     x = X[:, idx[:, 0]]
     traj, total = [x], torch.zeros(X.shape[0], dtype=X.dtype)
     for j in range(1, H + 1):
@@ -125,8 +128,6 @@ def lyapunov_rise(model, traj: list[torch.Tensor], tau: float) -> torch.Tensor:
 def plant_sim_loss(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """(E,) J_plant_sim of the module docstring: ``torque`` maps x_n (E, W, 4) to u_n (E, W, 2);
     X (E, T, 4) the batch's normalised states; idx (W, H+1) window sample indices (0 without windows)."""
-    if idx.shape[0] == 0 or idx.shape[1] < 2:
-        return torch.zeros(X.shape[0], dtype=X.dtype)
     return arm_windows(torque, step, X, idx)[1]
 
 
@@ -145,12 +146,11 @@ class SimTerms:
 
     def __call__(self, torque) -> dict[str, tuple[float, torch.Tensor]]:
         """{"plant_sim" / "plant_lyap": (weight, value (E,))} of the terms with a weight > 0."""
-        X, idx = self.X, self.idx
-        zero = torch.zeros(X.shape[0], dtype=X.dtype)
-        traj, sim = ([], zero) if idx.shape[0] == 0 or idx.shape[1] < 2 else arm_windows(torque, self.step, X, idx)
+        traj, sim = arm_windows(torque, self.step, self.X, self.idx)
         out = {}
         if self.c_sim > 0:
             out["plant_sim"] = (self.c_sim, sim)
         if self.c_lyap > 0:
-            out["plant_lyap"] = (self.c_lyap, lyapunov_rise(self.model, traj, self.tau) if traj else zero)
+            lyap = lyapunov_rise(self.model, traj, self.tau) if traj else torch.zeros_like(sim)
+            out["plant_lyap"] = (self.c_lyap, lyap)
         return out

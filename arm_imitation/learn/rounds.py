@@ -133,9 +133,8 @@ class RoundsTrainer:
         from arm_imitation.learn.plant_loss import PlantStep
 
         s, q_goal = self.s, self.data.plant_facts["q_goal"]
-        sim = s.c_plant_sim + s.c_plant_lyap
-        steps = {"plant": (s.c_plant, PlantStep.substeps), "plant_sim": (sim, s.sim_substeps)}
-        return {k: PlantStep.of(self.plant, self.data.norm, q_goal, n) for k, (c, n) in steps.items() if c > 0}
+        steps = {"plant": (s.c_plant > 0, PlantStep.substeps), "plant_sim": (s.simulates_plant(), s.sim_substeps)}
+        return {k: PlantStep.of(self.plant, self.data.norm, q_goal, n) for k, (on, n) in steps.items() if on}
 
     def _batch(self) -> dict:
         s = self.s
@@ -144,7 +143,7 @@ class RoundsTrainer:
             cl_windows=(s.cl_window_starts, s.cl_window_step),
             id_horizon=s.id_horizon if s.loss_identification != "one_step" else 0,
             id_stride=s.id_stride,
-            sim_windows=(s.sim_horizon if s.c_plant_sim + s.c_plant_lyap > 0 else 0, s.sim_stride),
+            sim_windows=(s.sim_horizon if s.simulates_plant() else 0, s.sim_stride),
             lead_tol=s.lead_tol,
             lead_label=s.lead_label,
         )
@@ -187,7 +186,7 @@ class RoundsTrainer:
         if s.c_plant > 0:
             X = plant_loss.tube_states(b, s.plant_samples, s.seed, s.plant_jitter)
             extra.append(lambda _: {"plant": (s.c_plant, plant_loss.plant_loss(model, self.plant_steps["plant"], X))})
-        if s.c_plant_sim + s.c_plant_lyap > 0:
+        if s.simulates_plant():
             step, X, idx = self.plant_steps["plant_sim"], b["X"][:, 0], b["sim_win_idx"]
             extra.append(plant_loss.SimTerms(step, X, idx, s.c_plant_sim, s.c_plant_lyap, s.lyap_tau, model))
         return extra
