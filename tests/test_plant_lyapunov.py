@@ -98,5 +98,8 @@ def test_settings_refuse_the_plant_lyapunov_term_where_it_cannot_serve():
     for tau in (0.0, -1.0, float("nan")):
         with pytest.raises(ConfigError, match="lyap_tau"):
             TrainSettings(demo_dir="d", lyap_tau=tau)
-    with pytest.raises(ConfigError, match="loss weights"):
-        TrainSettings(demo_dir="d", c_plant_lyap=-1.0)
+    for weight in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ConfigError, match="loss weights"):
+            TrainSettings(demo_dir="d", c_plant_lyap=weight)
+    with pytest.raises(ConfigError, match="finite"):
+        TrainSettings(demo_dir="d", method="bc", c4=float("inf"))  # refused before anything is written

@@ -4,6 +4,7 @@ config built from them lives in :mod:`arm_imitation.learn.run_config`)."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,8 +205,8 @@ class TrainSettings:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         c = tuple(getattr(self, name) for name in LOSS_WEIGHTS)
-        if min(c) < 0:
-            raise ConfigError(f"loss weights {', '.join(LOSS_WEIGHTS)} must be >= 0, got {c}")
+        if not all(math.isfinite(x) and x >= 0 for x in c):
+            raise ConfigError(f"loss weights {', '.join(LOSS_WEIGHTS)} must be finite and >= 0, got {c}")
         if self.s_max is not None and not self.s_max > 0:
             raise ConfigError(f"s_max must be > 0 (or None for an unbounded s), got {self.s_max}")
         if self.n_z < 4 or self.threads < 1:
