@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -125,20 +126,32 @@ def test_training_fits_the_weight_on_the_arm_and_leaves_the_torque_alone(tmp_pat
     from arm_imitation.learn.training import train
 
     runs = {}
-    for q in ("identity", "plant"):
-        s = tiny_settings(
-            tmp_path / q, max_iters=10, rounds=0, val_demo=-1, val_every=5, lyapunov_q=q, lyapunov_starts=2
-        )
+    kinds = {"identity": {"lyapunov_q": "identity"}, "plant": {"lyapunov_q": "plant"}}
+    kinds["lp"] = {"lyapunov_q": "plant", "lyapunov_solver": "lp", "lyapunov_pushes": 1}
+    for name, opts in kinds.items():
+        s = tiny_settings(tmp_path / name, max_iters=10, rounds=0, val_demo=-1, val_every=5, lyapunov_starts=2, **opts)
         code, m = train(s)
         assert code == 0
-        runs[q] = (load_policy(tmp_path / q), m)
-    (plain, _), (fitted, m) = runs["identity"], runs["plant"]
-    fit = m["lyapunov_fit"]
-    for name in ("tube", "rollouts"):
-        assert fit[name]["steps"] > 100 and fit[name]["decrease"] >= fit[name]["decrease_identity"]
-    assert fit["Q_min_eig"] >= 1e-4 / fitted.P.shape[0] * (1 - 1e-9)
-    q = np.random.default_rng(0).uniform(-1, 1, (16, 2)) + np.asarray(fitted.config["plant"]["q_goal"])
+        runs[name] = (load_policy(tmp_path / name), m)
+    plain = runs["identity"][0]
+    q = np.random.default_rng(0).uniform(-1, 1, (16, 2)) + np.asarray(plain.config["plant"]["q_goal"])
     qd = np.random.default_rng(1).normal(size=(16, 2))
-    np.testing.assert_array_equal(fitted.act(q, qd), plain.act(q, qd))
-    assert not np.allclose(fitted.P, plain.P)
+    for name in ("plant", "lp"):
+        fitted, fit = runs[name][0], runs[name][1]["lyapunov_fit"]
+        for steps in ("tube", "rollouts"):
+            assert fit[steps]["steps"] > 100 and fit[steps]["decrease"] >= fit[steps]["decrease_identity"]
+        assert 0 <= fit["rollouts"]["monotone"] <= 1
+        assert fit["Q_min_eig"] >= 1e-4 / fitted.P.shape[0] * (1 - 1e-9)
+        np.testing.assert_array_equal(fitted.act(q, qd), plain.act(q, qd))
+        assert not np.allclose(fitted.P, plain.P)
+    assert runs["plant"][1]["lyapunov_fit"]["solver"] == "adam"
+    assert runs["lp"][1]["lyapunov_fit"]["solver"] in ("adam", "lp")
+    assert runs["lp"][1]["lyapunov_fit"]["rollouts"]["steps"] > runs["plant"][1]["lyapunov_fit"]["rollouts"]["steps"]
     assert runs["identity"][1]["lyapunov_fit"] is None
+
+
+def test_the_weight_fit_options_are_checked():
+    with pytest.raises(ConfigError, match="lyapunov_pushes >= 0"):
+        tiny_settings(Path("unused"), lyapunov_pushes=-1)
+    with pytest.raises(ConfigError, match=r"\['adam', 'lp'\]"):
+        tiny_settings(Path("unused"), lyapunov_solver="simplex")

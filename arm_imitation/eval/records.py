@@ -9,7 +9,7 @@ from arm_imitation.eval.scoring import Criteria, ScoreInput, score
 from arm_imitation.sim.engine import RolloutResult
 
 
-def _push_skip(push, n: int) -> np.ndarray | None:
+def push_skip(push, n: int) -> np.ndarray | None:
     """(n − 1,) True for the steps k whose V change a push acts on (periods start .. start + n_steps − 1)."""
     if push is None or n < 2:
         return None
@@ -26,7 +26,7 @@ def score_rows(res: RolloutResult, case: DemoCase, lr, crit: Criteria, pushes=No
     out = []
     for i in range(len(res.names)):
         n = int(res.fail_step[i])
-        skip = _push_skip(pushes[i] if pushes is not None else None, n)
+        skip = push_skip(pushes[i] if pushes is not None else None, n)
         s = ScoreInput(
             x=lr.policy.state(res.q[i, :n], res.qd[i, :n]) if n else np.zeros((0, 4)),
             x_ref=x_ref,

@@ -26,6 +26,7 @@ LR_SCHEDULES = ("constant", "cosine")
 GAIN_WHERE = ("all", "rest")
 ALPHA_DYNAMICS = ("none", "computed_torque")
 LYAPUNOV_QS = ("identity", "plant")
+LYAPUNOV_SOLVERS = ("adam", "lp")
 
 LOSS_WEIGHTS = ("c1", "c2", "c3", "c4", "c_cl_ms", "c_id_ms", "c_gain", "c_plant", "c_plant_sim", "c_plant_lyap")
 
@@ -193,6 +194,15 @@ class TrainSettings:
         "fitted Q: also every step of the policy's rollouts on the arm from each training demo's start and "
         "this − 1 perturbed starts (0: none)",
     )
+    lyapunov_pushes: int = option(
+        0, "fitted Q: also every step of this many pushed rollouts (5 N x 0.1 s) per training demo, outside the pushes"
+    )
+    lyapunov_solver: str = option(
+        "adam",
+        "fitted Q: 'adam', a smooth search for V falling over single steps, or 'lp', from it a convex program "
+        "for V monotone along each whole rollout (at most a rise of 5e-4 V(z_0)) and falling over the tube's steps",
+        choices=LYAPUNOV_SOLVERS,
+    )
     candidates: int = option(
         1,
         "models of seeds SEED, SEED+1, ... fitted side by side in the first fit; the validation demo picks "
@@ -260,7 +270,7 @@ def _check_counts(s: TrainSettings) -> None:
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
     at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates", "lyapunov_samples")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
-    at_least_zero += ("val_pushes", "lyapunov_starts")
+    at_least_zero += ("val_pushes", "lyapunov_starts", "lyapunov_pushes")
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]

@@ -256,11 +256,11 @@ class RoundsTrainer:
         return state
 
     def _fit_lyapunov(self) -> None:
-        from arm_imitation.learn.lyapunov_fit import fit_lyapunov
+        from arm_imitation.learn.lyapunov_fit import FitSets, fit_lyapunov
 
         s, cases = self.s, [sd.case for sd in self.sides]
-        n = (s.lyapunov_samples, s.lyapunov_starts, s.lyapunov_eps)
-        self.lyapunov = fit_lyapunov(self.model, self.config, self.plant, cases, *n)
+        sets = FitSets(s.lyapunov_samples, s.lyapunov_starts, s.lyapunov_pushes, s.lyapunov_solver, s.lyapunov_eps)
+        self.lyapunov = fit_lyapunov(self.model, self.config, self.plant, cases, sets)
 
     def _keep_candidate(self) -> None:
         """With E > 1 candidates: the model of the best checkpoint alone (seed + e, its Adam moments)
