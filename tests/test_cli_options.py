@@ -63,6 +63,13 @@ def test_bench_plant_sim_prints_both_timings_and_their_ratio():
     assert "K per control period" in out.stdout and "K once per pass" in out.stdout and "x faster" in out.stdout
 
 
+def test_bench_lyapunov_fit_prints_both_fits_and_their_ratio():
+    cmd = [sys.executable, str(TOOLS / "bench_lyapunov_fit.py"), "--rollouts", "3", "--length", "20", "--tube", "64"]
+    out = subprocess.run([*cmd, "--repeats", "1"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "adam fit:" in out.stdout and "lp fit (from it):" in out.stdout and "lp / adam =" in out.stdout
+
+
 def test_optional_numbers_take_none_on_the_command_line():
     parser = train_policy.build_parser()
     args = parser.parse_args(["--val-demo", "none", "--s-max", "none"])

@@ -165,9 +165,10 @@ def _unvec(x_val: np.ndarray, N: int) -> np.ndarray:
 
 
 def _solve(problem) -> None:
-    """Clarabel, or SCS where Clarabel stops on a numerical error (as it can at a zero optimum). A
-    solution reported inaccurate is used as it is, without cvxpy's warning: the Q it gives is a
-    certificate of the model whatever its accuracy (:func:`_weight_of`), and the caller judges it."""
+    """Clarabel on one thread (a second one slows this problem down), or SCS where Clarabel stops on
+    a numerical error (as it can at a zero optimum). A solution reported inaccurate is used as it is,
+    without cvxpy's warning: the Q it gives is a certificate of the model whatever its accuracy
+    (:func:`_weight_of`), and the caller judges it."""
     import warnings
 
     import cvxpy as cp
@@ -175,7 +176,7 @@ def _solve(problem) -> None:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Solution may be inaccurate")
         try:
-            problem.solve(solver=cp.CLARABEL)
+            problem.solve(solver=cp.CLARABEL, max_threads=1)
         except cp.error.SolverError:
             problem.solve(solver=cp.SCS, eps_abs=1e-9, eps_rel=1e-9, max_iters=20000)
 
