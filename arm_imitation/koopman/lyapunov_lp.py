@@ -18,10 +18,12 @@ the number of rollouts along which V is not monotone. It is solved by Clarabel t
 where Clarabel stops on a numerical error), in coordinates where P_ref is the identity, with the
 rollout rows added by cutting planes: first the ``rows_per_round`` rows of each rollout that V_ref
 violates most, then each round the rows the last solution violates most, until none is left.
-A rollout no certificate can make monotone would pull P towards it at the expense of the others,
-so the program is solved ``passes`` times, each time with rollout r weighing c / (s_r + c) by its
+A rollout no certificate can make monotone pulls P towards it at the expense of the others; with
+``passes`` > 1 the program is solved again, each time with rollout r weighing c / (s_r + c) by its
 violation s_r in the pass before (c = ``give_up``; the reweighted-ℓ1 surrogate of the count of
-violated rollouts): a rollout far from monotone soon weighs little.
+violated rollouts), so that a rollout far from monotone soon weighs little. One pass is the
+default: on the validation runs further passes made V monotone along hardly more rollouts
+(docs/method.md) at twice the cost.
 Pure maths: no simulator here.
 """
 
@@ -40,7 +42,7 @@ from .converse import require_schur
 class LPFitConfig:
     """margin m (relative to V(z_0)) of the rollouts; decrease δ and weight w of the single steps;
     eps: λmin(Q) ≥ eps / N with tr Q = 1; rows_per_round and rounds of the cutting planes; passes
-    of the reweighting, with scale give_up (module docstring)."""
+    of the program (1: no reweighting; each further pass reweighs with scale give_up, module docstring)."""
 
     margin: float = 5e-4
     step_decrease: float = 0.01
@@ -49,7 +51,7 @@ class LPFitConfig:
     rows_per_round: int = 5
     rounds: int = 10
     give_up: float = 0.02
-    passes: int = 3
+    passes: int = 1
 
     def __post_init__(self) -> None:
         ok = (
