@@ -43,9 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     from arm_imitation.koopman.converse import lyapunov_P
     from arm_imitation.koopman.lyapunov_lp import fit_weight_lp
     from arm_imitation.koopman.lyapunov_weight import fit_weight
+    from arm_imitation.learn.lyapunov_fit import rollout_pairs
 
     A, rollouts, tube = synthetic_case(np.random.default_rng(0), 20, args.rollouts, args.length, args.tube)
-    pairs = (np.concatenate([z[:-1] for z, _ in rollouts]), np.concatenate([z[1:] for z, _ in rollouts]))
+    pairs = rollout_pairs(rollouts)
     Q = fit_weight(A, [tube, pairs])
     adam = best_per_call(lambda: fit_weight(A, [tube, pairs]), 1, args.repeats)
     lp = best_per_call(lambda: fit_weight_lp(A, rollouts, [tube], lyapunov_P(A, Q)), 1, args.repeats)

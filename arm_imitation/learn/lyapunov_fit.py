@@ -77,7 +77,7 @@ def training_rollouts(plant, policy, cases, sets: FitSets, extra_time: float = 1
     return out
 
 
-def _pairs(rollouts) -> tuple[np.ndarray, np.ndarray]:
+def rollout_pairs(rollouts) -> tuple[np.ndarray, np.ndarray]:
     """Every consecutive pair (z_t, z_{t+1}) (n, N) of the rollouts (for the single-step fit)."""
     return np.concatenate([z[:-1] for z, _ in rollouts]), np.concatenate([z[1:] for z, _ in rollouts])
 
@@ -94,7 +94,7 @@ def fit_lyapunov(model, config: dict, plant, cases, sets: FitSets) -> dict:
     steps = {"tube": plant_steps(plant, policy, *sample_tube(plant, cases, tube))}
     rollouts = training_rollouts(plant, policy, cases, sets) if sets.starts > 0 or sets.pushes > 0 else []
     if rollouts:
-        steps["rollouts"] = _pairs(rollouts)
+        steps["rollouts"] = rollout_pairs(rollouts)
     A_cl = model.matrices()[3][0].detach().numpy()
     Q = fit_weight(A_cl, list(steps.values()), WeightFitConfig(eps=sets.eps))
     kept = "adam"
