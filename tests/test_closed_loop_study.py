@@ -60,6 +60,14 @@ def test_jobs_cover_the_full_product():
         StudyConfig(("Angle",), ("vertical",), ms, folds=(7,))
 
 
+def test_fig5_draws_the_first_m2_and_the_plain_bc_method_of_any_study():
+    from arm_imitation.paper.closed_loop.figures import fig5_methods
+
+    names = lambda specs: [m.name for m in fig5_methods(tuple(map(parse_method, specs)))]  # noqa: E731
+    assert names(["bc_aggregated", "m2_linear", "bc", "m2_coupling"]) == ["m2_linear", "bc"]
+    assert names(["bc_aggregated"]) == ["bc_aggregated"] and names(["m2_coupling:c1=2"]) == ["m2_coupling"]
+
+
 def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsys):
     env = {**os.environ, "MUJOCO_GL": "egl", "RERUN_TELEMETRY_ENABLED": "false"}
     out, work = tmp_path / "out", tmp_path / "work"
@@ -119,6 +127,10 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     )
     assert json.loads((out / "results.json").read_text())["records"] == res["records"]
     assert "2 finished jobs reused, 0 run" in capsys.readouterr().err
+    bc_only = tmp_path / "bc_only"  # Fig. 5 of a study without an M2 method draws its BC run
+    assert tool.main(["--quick", "--methods", "bc", "--work", str(work), "--out", str(bc_only)]) == 0
+    assert (bc_only / "fig5_trajectories.png").stat().st_size > 0
+    assert "1 finished jobs reused" in capsys.readouterr().err
     # an evaluation-only change runs both jobs again but reuses their trainings
     argv = ["--quick", "--methods", "m2_coupling", "bc", "--work", str(work), "--no-plots", "--n-pushes", "1"]
     assert tool.main([*argv, "--out", str(tmp_path / "fewer_pushes")]) == 0

@@ -42,8 +42,17 @@ def fig4c(records: list[dict], methods: list[str], metric: str, path: Path) -> N
     plt.close(fig)
 
 
+def fig5_methods(methods: tuple) -> list:
+    """The methods Fig. 5 draws: the study's first M2 method and its first BC one (plain BC first),
+    whichever of the two it has, else its first method."""
+    m2 = [m for m in methods if m.name.startswith("m2")]
+    bc = sorted((m for m in methods if m.name.startswith("bc")), key=lambda m: m.name != "bc")
+    return (m2[:1] + bc[:1]) or list(methods[:1])
+
+
 def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
-    """End-effector paths from perturbed starts (rollout.simulate) for one M2 and the BC run of ``shape``."""
+    """End-effector paths from perturbed starts (rollout.simulate) for the runs of ``shape`` of
+    :func:`fig5_methods`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -53,7 +62,7 @@ def fig5(work: Path, cfg: StudyConfig, shape: str, path: Path) -> None:
     from arm_imitation.eval.scenarios import build_batch
     from arm_imitation.sim.engine import EngineConfig, simulate
 
-    picks = [m for m in cfg.methods if m.name.startswith("m2")][:1] + [m for m in cfg.methods if m.name == "bc"][:1]
+    picks = fig5_methods(cfg.methods)
     variant, seed, fold = cfg.variants[0], cfg.seeds[0], cfg.folds[0]
     fig, axes = plt.subplots(1, len(picks), figsize=(4.2 * len(picks), 4), squeeze=False)
     sc = ScenarioConfig(n_perturbed=max(cfg.scenario.n_perturbed, 1), seed=cfg.scenario.seed)
