@@ -88,6 +88,27 @@ def test_sim_terms_share_one_rollout_and_leave_the_simulation_term_as_it_was():
     assert {k: v[1].tolist() for k, v in none.items()} == {"plant_sim": [0.0], "plant_lyap": [0.0]}
 
 
+def test_drawn_windows_are_a_seeded_unbiased_estimate_of_every_window():
+    step, X, idx, torque = _setup()
+    full = plant_sim_loss(torque, step, X, idx)
+    assert torch.equal(SimTerms(step, X, idx, c_sim=1.0, max_windows=3)(torque)["plant_sim"][1], full)  # W = 3
+    alone = [plant_sim_loss(torque, step, X, idx[w : w + 1]) for w in range(3)]
+    assert torch.allclose(sum(alone) / 3, full, rtol=1e-12)
+    drawn = SimTerms(step, X, idx, c_sim=1.0, max_windows=1)
+    torch.manual_seed(7)
+    values = [drawn(torque)["plant_sim"][1] for _ in range(300)]
+    torch.manual_seed(7)
+    assert all(torch.equal(v, drawn(torque)["plant_sim"][1]) for v in values)  # seeded: the same draws
+    assert all(any(torch.equal(v, a) for a in alone) for v in values)  # each value is one window's
+    counts = [sum(torch.equal(v, a) for v in values) for a in alone]
+    assert min(counts) > 60  # every window is drawn (expected 100 each)
+    from arm_imitation.learn.config import TrainSettings
+
+    with pytest.raises(ConfigError, match="sim_windows >= 0"):
+        TrainSettings(demo_dir="d", sim_windows=-1)
+    assert TrainSettings(demo_dir="d").sim_windows == 64 and TrainSettings(demo_dir="d", method="bc").sim_windows == 0
+
+
 def test_settings_refuse_the_plant_lyapunov_term_where_it_cannot_serve():
     from arm_imitation.learn.config import TrainSettings
 

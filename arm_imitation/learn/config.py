@@ -164,6 +164,11 @@ class TrainSettings:
         None, "samples between the starts of two plant simulation windows ('none': 10 for m2, 5 for bc)"
     )
     sim_substeps: int = option(2, "semi-implicit Euler steps per control period in the plant simulation term")
+    sim_windows: int | None = option(
+        None,
+        "plant simulation windows per iteration: a fresh seeded draw of at most this many (0: every window; "
+        "'none': 64 for m2, 0 for bc)",
+    )
     c_plant_lyap: float = option(
         0.0,
         "M2: weight of the plant Lyapunov term, the mean over the plant simulation windows' control periods "
@@ -254,9 +259,9 @@ def method_defaults(method: str, state: str) -> dict:
     """The values that fields left None take: M2's shorter schedule with the plant simulation term
     (chosen on validation shapes, docs/method.md), BC's longer one without it."""
     if method == "m2":
-        c_plant_sim = 1.0 if state == "joint" else 0.0
-        return {"max_iters": 400, "round_iters": 60, "c_plant_sim": c_plant_sim, "sim_horizon": 10, "sim_stride": 10}
-    return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0, "sim_horizon": 5, "sim_stride": 5}
+        sim = 1.0 if state == "joint" else 0.0
+        return dict(max_iters=400, round_iters=60, c_plant_sim=sim, sim_horizon=10, sim_stride=10, sim_windows=64)
+    return dict(max_iters=600, round_iters=240, c_plant_sim=0.0, sim_horizon=5, sim_stride=5, sim_windows=0)
 
 
 _FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
@@ -270,7 +275,7 @@ def _check_counts(s: TrainSettings) -> None:
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
     at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates", "lyapunov_samples")
     at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
-    at_least_zero += ("val_pushes", "lyapunov_starts", "lyapunov_pushes")
+    at_least_zero += ("val_pushes", "lyapunov_starts", "lyapunov_pushes", "sim_windows")
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]

@@ -134,7 +134,10 @@ def plant_sim_loss(torque, step: PlantStep, X: torch.Tensor, idx: torch.Tensor) 
 @dataclass(frozen=True)
 class SimTerms:
     """J_plant_sim and J_plant_lyap on one rollout of the windows idx (W, H+1) of X (E, T, 4), each
-    with its weight (a term of weight 0 is not computed); ``model`` (an M2) is needed for J_plant_lyap."""
+    with its weight (a term of weight 0 is not computed); ``model`` (an M2) is needed for J_plant_lyap.
+    With 0 < ``max_windows`` < W every call rolls out a fresh draw of that many windows (torch's
+    global generator, so a seeded run stays deterministic): a stochastic estimate of both terms
+    whose cost no longer grows with the data."""
 
     step: PlantStep
     X: torch.Tensor
@@ -143,10 +146,14 @@ class SimTerms:
     c_lyap: float = 0.0
     tau: float = 0.005
     model: object = None
+    max_windows: int = 0
 
     def __call__(self, torque) -> dict[str, tuple[float, torch.Tensor]]:
         """{"plant_sim" / "plant_lyap": (weight, value (E,))} of the terms with a weight > 0."""
-        traj, sim = arm_windows(torque, self.step, self.X, self.idx)
+        idx, W = self.idx, self.idx.shape[0]
+        if 0 < self.max_windows < W:
+            idx = idx[torch.randperm(W)[: self.max_windows]]
+        traj, sim = arm_windows(torque, self.step, self.X, idx)
         out = {}
         if self.c_sim > 0:
             out["plant_sim"] = (self.c_sim, sim)

@@ -188,7 +188,8 @@ class RoundsTrainer:
             extra.append(lambda _: {"plant": (s.c_plant, plant_loss.plant_loss(model, self.plant_steps["plant"], X))})
         if s.simulates_plant():
             step, X, idx = self.plant_steps["plant_sim"], b["X"][:, 0], b["sim_win_idx"]
-            extra.append(plant_loss.SimTerms(step, X, idx, s.c_plant_sim, s.c_plant_lyap, s.lyap_tau, model))
+            terms = plant_loss.SimTerms(step, X, idx, s.c_plant_sim, s.c_plant_lyap, s.lyap_tau, model, s.sim_windows)
+            extra.append(terms)
         return extra
 
     def _loop_config(self, r: int, begin: int, end: int) -> LoopConfig:
