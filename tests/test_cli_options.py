@@ -58,9 +58,10 @@ def test_bench_policy_help_is_help():
 
 def test_bench_plant_sim_prints_both_timings_and_their_ratio():
     cmd = [sys.executable, str(TOOLS / "bench_plant_sim.py"), "--windows", "3", "--horizon", "2", "--reps", "1"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    out = subprocess.run([*cmd, "--drawn", "2"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "K per control period" in out.stdout and "K once per pass" in out.stdout and "x faster" in out.stdout
+    assert "2 drawn windows" in out.stdout and "faster than all" in out.stdout
 
 
 def test_bench_lyapunov_fit_prints_both_fits_and_their_ratio():

@@ -106,7 +106,6 @@ def test_drawn_windows_are_a_seeded_unbiased_estimate_of_every_window():
 
     with pytest.raises(ConfigError, match="sim_windows >= 0"):
         TrainSettings(demo_dir="d", sim_windows=-1)
-    assert TrainSettings(demo_dir="d").sim_windows == 64 and TrainSettings(demo_dir="d", method="bc").sim_windows == 0
 
 
 def test_settings_refuse_the_plant_lyapunov_term_where_it_cannot_serve():

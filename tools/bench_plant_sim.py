@@ -1,13 +1,14 @@
 """Benchmark: one forward + backward pass of M2's plant simulation term, the policy's gain K computed
 once per pass (``torque_fn``, as training does) against once per simulated control period
-(``M2.policy``), in the same run.
+(``M2.policy``), and every window against a fresh draw of ``--drawn`` of them (``SimTerms``'
+``max_windows``, training's ``--sim-windows``), in the same run.
 
-Prints ms per pass of each and their ratio (best of 5 repeats of ``--reps`` passes). The windows are
+Prints ms per pass of each and their ratios (best of 5 repeats of ``--reps`` passes). The windows are
 random normalised states of the default arm; the model is a fresh coupling M2 with the training
 defaults' network sizes, its α giving the torque itself (no inverse dynamics). The machine's cores
 may be shared: the figures are wall-clock.
 
-    python tools/bench_plant_sim.py [--windows 400] [--horizon 5] [--reps 20] [--threads 1]
+    python tools/bench_plant_sim.py [--windows 400] [--horizon 5] [--drawn 64] [--reps 20] [--threads 1]
 """
 
 from __future__ import annotations
@@ -42,10 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--windows", type=int, default=400)
     p.add_argument("--horizon", type=int, default=5)
+    p.add_argument("--drawn", type=int, default=64)
     p.add_argument("--reps", type=int, default=20)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
-    from arm_imitation.learn.plant_loss import plant_sim_loss
+    from arm_imitation.learn.plant_loss import SimTerms, plant_sim_loss
 
     torch.set_num_threads(args.threads)
     model, step, X, idx = _setup(args.windows, args.horizon)
@@ -56,10 +58,17 @@ def main(argv: list[str] | None = None) -> int:
     def once() -> None:
         plant_sim_loss(model.policy_fn(), step, X, idx).sum().backward()
 
-    base, fast = (1e3 * best_per_call(f, args.reps) for f in (per_period, once))
+    drawn_terms = SimTerms(step, X, idx, 1.0, max_windows=args.drawn)
+
+    def drawn() -> None:
+        drawn_terms(model.policy_fn())["plant_sim"][1].sum().backward()
+
+    base, fast, few = (1e3 * best_per_call(f, args.reps) for f in (per_period, once, drawn))
     print(f"plant simulation term, {args.windows} windows x {args.horizon} periods, {args.threads} thread(s):")
     print(f"  K per control period: {base:8.2f} ms per forward + backward")
     print(f"  K once per pass:      {fast:8.2f} ms per forward + backward  ({base / fast:.2f}x faster)")
+    ratio = f"({fast / few:.2f}x faster than all)"
+    print(f"  {args.drawn:4d} drawn windows:   {few:8.2f} ms per forward + backward  {ratio}")
     return 0
 
 

@@ -164,10 +164,8 @@ class TrainSettings:
         None, "samples between the starts of two plant simulation windows ('none': 10 for m2, 5 for bc)"
     )
     sim_substeps: int = option(2, "semi-implicit Euler steps per control period in the plant simulation term")
-    sim_windows: int | None = option(
-        None,
-        "plant simulation windows per iteration: a fresh seeded draw of at most this many (0: every window; "
-        "'none': 64 for m2, 0 for bc)",
+    sim_windows: int = option(
+        0, "plant simulation windows per iteration: a fresh seeded draw of at most this many (0: every window)"
     )
     c_plant_lyap: float = option(
         0.0,
@@ -259,9 +257,9 @@ def method_defaults(method: str, state: str) -> dict:
     """The values that fields left None take: M2's shorter schedule with the plant simulation term
     (chosen on validation shapes, docs/method.md), BC's longer one without it."""
     if method == "m2":
-        sim = 1.0 if state == "joint" else 0.0
-        return dict(max_iters=400, round_iters=60, c_plant_sim=sim, sim_horizon=10, sim_stride=10, sim_windows=64)
-    return dict(max_iters=600, round_iters=240, c_plant_sim=0.0, sim_horizon=5, sim_stride=5, sim_windows=0)
+        c_plant_sim = 1.0 if state == "joint" else 0.0
+        return {"max_iters": 400, "round_iters": 60, "c_plant_sim": c_plant_sim, "sim_horizon": 10, "sim_stride": 10}
+    return {"max_iters": 600, "round_iters": 240, "c_plant_sim": 0.0, "sim_horizon": 5, "sim_stride": 5}
 
 
 _FIELDS = [f.name for f in dataclasses.fields(TrainSettings)]
