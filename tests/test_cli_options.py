@@ -56,7 +56,7 @@ def test_bench_policy_help_is_help():
     assert out.returncode == 0 and "usage:" in out.stdout and "RUN_DIR" in out.stdout
 
 
-def test_bench_plant_sim_prints_both_timings_and_their_ratio():
+def test_bench_plant_sim_prints_each_timing_and_the_ratios():
     cmd = [sys.executable, str(TOOLS / "bench_plant_sim.py"), "--windows", "3", "--horizon", "2", "--reps", "1"]
     out = subprocess.run([*cmd, "--drawn", "2"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
