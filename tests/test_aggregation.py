@@ -93,6 +93,38 @@ def test_recovery_episodes_apply_the_expert_label_and_enter_the_closed_loop_term
     assert b["cl"][0].sum() == sum(len(e["x"]) - 1 for e in rec)
 
 
+class _Replay:
+    """TorquePolicy applying a fixed torque sequence (T, 2), one row per control period."""
+
+    def __init__(self, tau):
+        self.tau, self.k = tau, 0
+
+    def act(self, q, qd):
+        self.k += 1
+        return self.tau[self.k - 1][None]
+
+
+def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
+    from arm_imitation.learn.aggregation import push_recoveries
+    from arm_imitation.learn.batches import masked_batch
+    from arm_imitation.learn.dataset import Normalizer
+    from arm_imitation.learn.deploy import load_policy
+    from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
+
+    policy, (plant, sides) = load_policy(m2_run()), _sides((0,))
+    eps = push_recoveries(plant, sides, policy.state, n_per_demo=2)
+    case = sides[0].case
+    assert len(eps) == 2 and all(e["kind"] == "recovery" and np.array_equal(e["u"], e["u_expert"]) for e in eps)
+    for e in eps:
+        k = case.n_steps + round(1.0 / plant.control_period) - len(e["x"])  # the push's end (1 s past the demo)
+        assert 0 < k < case.n_steps and np.abs(e["qd"][0] - case.qd[k]).max() > 1e-3  # the push moved the arm
+        batch = RolloutBatch(("replay",), ("replay",), e["q"][:1], e["qd"][:1], len(e["x"]))
+        res = simulate(plant, _Replay(e["u"]), batch, EngineConfig(threads=1, lyapunov=False))
+        assert np.allclose(res.q[0], e["q"], atol=1e-9) and np.allclose(res.qd[0], e["qd"], atol=1e-9)  # no push in it
+    b = masked_batch(eps, Normalizer(policy.x_scale, policy.u_scale))
+    assert b["cl"].sum() == sum(len(e["x"]) - 1 for e in eps) and b["labelled"].sum() == sum(len(e["x"]) for e in eps)
+
+
 def test_failure_classes():
     crit, lim = Criteria(), np.array([8.0, 3.0])
     far, near = np.full(40, 0.05), np.full(40, 0.01)
@@ -143,7 +175,8 @@ def test_rounds_with_validation_and_the_evaluation_diagnostics(tmp_path, method)
     out = tmp_path / "run"
     s = tiny_settings(out, method=method, max_iters=10, rounds=1, round_iters=5, val_demo=-1, val_every=5,
                       loss_closed_loop="both", loss_identification="both", id_horizon=3, cl_mask="label",
-                      alpha_bound=True, rest_per_demo=1, agg_perturbed=1, agg_pushes=0, lr_schedule="cosine",
+                      alpha_bound=True, rest_per_demo=1, push_episodes=1, agg_perturbed=1, agg_pushes=0,
+                      lr_schedule="cosine",
                       c_gain=0.1, gain_samples=16, agg_use="ident" if method == "m2" else "both",
                       val_pushes=1, c_plant=1.0 if method == "m2" else 0.0,
                       plant_samples=32, c_plant_sim=0.5, sim_horizon=2,

@@ -9,7 +9,9 @@ step (:class:`~arm_imitation.sim.labeller.ExpertLabeller`). These episodes have 
 transitions feed the (A, B) identification, their labels the imitation terms, never a closed-loop
 term (the applied torque is not the label). :func:`recovery_episodes` runs the expert itself for a
 few steps from visited states (kind "recovery": applied torque = label, so they may enter the
-closed-loop terms). :func:`rest_episodes` records zero torque from rest states on the demo paths
+closed-loop terms). :func:`push_recoveries` runs the expert itself through pushes of the evaluation's
+size during each training demo and keeps what follows each push (kind "recovery"): how the
+demonstrator returns from a kicked state, which no recorded episode shows. :func:`rest_episodes` records zero torque from rest states on the demo paths
 (nothing moves on the table, the arm falls on the vertical board): identification data, no label.
 Episode dicts as in :mod:`arm_imitation.learn.batches` (plus the joint trajectory "q", "qd" (T, 2)
 rad, rad/s and the rollout's "name"); states in physical units.
@@ -181,4 +183,24 @@ def rest_episodes(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, d
         batch = RolloutBatch(names, ("rest",) * n_per_demo, q0, np.zeros_like(q0), steps)
         res = simulate(plant, ZeroTorque(), batch, EngineConfig(threads=1, lyapunov=False))
         out += _episodes(res, state_fn, None, side.case.index, "rest")
+    return out
+
+
+def push_recoveries(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, seed: int = 7907) -> list[dict]:
+    """Expert push recoveries (kind "recovery", applied torque = label): per training demo, the expert
+    tracks its time-indexed reference through ``n_per_demo`` pushes drawn as the evaluation's
+    (ScenarioConfig defaults, this ``seed``, 1 s past the demo), each episode from the push's end on
+    (the transitions while a push acts are not the arm's own and are left out)."""
+    out = []
+    sc = ScenarioConfig(n_pushes=n_per_demo, mismatch=(), extra_time=1.0, seed=seed)
+    engine = EngineConfig(threads=1, lyapunov=False)
+    for side in sides:
+        batch = build_batch(plant, side.case, ("pushes",), sc, "push-recovery")
+        res = simulate(plant, TimeIndexedExpert(side.labeller), batch, engine)
+        ends = {name: p.start_step + p.n_steps for name, p in zip(batch.names, batch.pushes)}
+        for e in _episodes(res, state_fn, None, side.case.index, "recovery"):
+            k = ends[e["name"]]
+            if len(e["x"]) - k >= 2:
+                cut = {key: (v[k:] if isinstance(v, np.ndarray) else v) for key, v in e.items()}
+                out.append({**cut, "u_expert": cut["u"].copy()})  # the expert's own clipped torque is the label
     return out

@@ -117,6 +117,11 @@ class TrainSettings:
     )
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
+    push_episodes: int = option(
+        0,
+        "expert push recoveries per training demo: the expert's own return from a push of the evaluation's "
+        "size (seeds disjoint from it), from the push's end on, as labelled episodes (0: none)",
+    )
     rounds: int = option(
         2,
         "on-policy aggregation rounds (DAgger) after the first fit (0: none; BC runs them only when the "
@@ -272,7 +277,7 @@ def _check_counts(s: TrainSettings) -> None:
     at_least_one = ("cl_window_starts", "cl_window_step", "id_horizon", "id_stride", "round_iters")
     at_least_one += ("agg_recovery_every", "gain_samples", "plant_samples", "sim_horizon", "sim_stride")
     at_least_one += ("sim_substeps", "val_every", "val_patience", "candidates", "lyapunov_samples")
-    at_least_zero = ("rest_per_demo", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
+    at_least_zero = ("rest_per_demo", "push_episodes", "rounds", "agg_perturbed", "agg_pushes", "agg_recovery")
     at_least_zero += ("val_pushes", "lyapunov_starts", "lyapunov_pushes", "sim_windows")
     bad = [f"{n} >= 1" for n in at_least_one if getattr(s, n) < 1]
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]

@@ -9,7 +9,8 @@ itself). Flow (one shape, one seed):
    default the highest demo) and the validation demo (``--val-demo``) are kept out of training;
    config.json records ``data.holdout`` (what rollout-policy scores) and ``data.validation`` apart.
 2. Episodes: the recorded training episodes, plus ``rest_per_demo`` zero-torque rest episodes per
-   training demo (M2), in one masked batch (:mod:`arm_imitation.learn.batches`).
+   training demo (M2) and ``push_episodes`` expert push recoveries per training demo, in one masked
+   batch (:mod:`arm_imitation.learn.batches`).
 3. Fit: the least-squares start (M2), then full-batch Adam through the package's one loop
    (:func:`arm_imitation.koopman.fit.run`) with a constant or cosine step size per round; every
    ``val_every`` iterations the validation score on the real arm
@@ -70,7 +71,7 @@ class RoundsTrainer:
         self.plant, self.m2 = data.plant, settings.method == "m2"
         self.fit_q = self.m2 and settings.lyapunov_q == "plant"
         self.sides = self._sides()
-        self.episodes = list(data.train_episodes) + self._rest()
+        self.episodes = list(data.train_episodes) + self._rest() + self._push_recoveries()
         self.selection = self._selection()
         self.gains = self._gain_targets()
         self.log: list[dict] = []
@@ -81,7 +82,8 @@ class RoundsTrainer:
 
     def _sides(self):
         s = self.s
-        need = s.aggregation_rounds() > 0 or s.c_gain > 0 or (self.m2 and (s.rest_per_demo > 0 or self.fit_q))
+        need = s.aggregation_rounds() > 0 or s.c_gain > 0 or s.push_episodes > 0
+        need = need or (self.m2 and (s.rest_per_demo > 0 or self.fit_q))
         if not need:
             return []
         from arm_imitation.learn.aggregation import training_sides
@@ -94,6 +96,13 @@ class RoundsTrainer:
         from arm_imitation.learn.aggregation import rest_episodes
 
         return rest_episodes(self.plant, self.sides, self._state_fn(), self.s.rest_per_demo, self.s.rest_duration)
+
+    def _push_recoveries(self) -> list[dict]:
+        if self.s.push_episodes <= 0:
+            return []
+        from arm_imitation.learn.aggregation import push_recoveries
+
+        return push_recoveries(self.plant, self.sides, self._state_fn(), self.s.push_episodes)
 
     def _state_fn(self):
         from arm_imitation.task.state import state_from_joints

@@ -46,6 +46,7 @@ PAPER_RECIPE: dict = {
     "alpha_dynamics": "none",
     "rho_bound": 1.0,
     "rest_per_demo": 0,
+    "push_episodes": 0,
     "rounds": 0,
     "lr_schedule": "constant",
     "c_gain": 0.0,
