@@ -105,7 +105,8 @@ class _Replay:
 
 
 def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
-    from arm_imitation.learn.aggregation import push_recoveries
+    from arm_imitation.eval.scenarios import ScenarioConfig, push_schedule
+    from arm_imitation.learn.aggregation import PUSH_SEED, push_recoveries
     from arm_imitation.learn.batches import masked_batch
     from arm_imitation.learn.dataset import Normalizer
     from arm_imitation.learn.deploy import load_policy
@@ -115,9 +116,10 @@ def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
     eps = push_recoveries(plant, sides, policy.state, n_per_demo=2)
     case = sides[0].case
     assert len(eps) == 2 and all(e["kind"] == "recovery" and np.array_equal(e["u"], e["u_expert"]) for e in eps)
-    for e in eps:
-        k = case.n_steps + round(1.0 / plant.control_period) - len(e["x"])  # the push's end (1 s past the demo)
-        assert 0 < k < case.n_steps and np.abs(e["qd"][0] - case.qd[k]).max() > 1e-3  # the push moved the arm
+    for e, push in zip(eps, push_schedule(case, ScenarioConfig(n_pushes=2, seed=PUSH_SEED))):
+        k = push.start_step + push.n_steps  # the push's end; the episode runs to 1 s past the demo
+        assert len(e["x"]) == case.n_steps + round(1.0 / plant.control_period) - k
+        assert np.abs(e["qd"][0] - case.qd[k]).max() > 1e-3  # the push moved the arm
         batch = RolloutBatch(("replay",), ("replay",), e["q"][:1], e["qd"][:1], len(e["x"]))
         res = simulate(plant, _Replay(e["u"]), batch, EngineConfig(threads=1, lyapunov=False))
         assert np.allclose(res.q[0], e["q"], atol=1e-9) and np.allclose(res.qd[0], e["qd"], atol=1e-9)  # no push in it

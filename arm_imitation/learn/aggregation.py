@@ -11,8 +11,9 @@ term (the applied torque is not the label). :func:`recovery_episodes` runs the e
 few steps from visited states (kind "recovery": applied torque = label, so they may enter the
 closed-loop terms). :func:`push_recoveries` runs the expert itself through pushes of the evaluation's
 size during each training demo and keeps what follows each push (kind "recovery"): how the
-demonstrator returns from a kicked state, which no recorded episode shows. :func:`rest_episodes` records zero torque from rest states on the demo paths
-(nothing moves on the table, the arm falls on the vertical board): identification data, no label.
+demonstrator returns from a kicked state, which no recorded episode shows. :func:`rest_episodes`
+records zero torque from rest states on the demo paths (nothing moves on the table, the arm falls
+on the vertical board): identification data, no label.
 Episode dicts as in :mod:`arm_imitation.learn.batches` (plus the joint trajectory "q", "qd" (T, 2)
 rad, rad/s and the rollout's "name"); states in physical units.
 """
@@ -30,6 +31,8 @@ from arm_imitation.sim.engine import EngineConfig, RolloutBatch, simulate
 from arm_imitation.sim.labeller import LABEL_MODES, ExpertLabeller, TimeIndexedExpert
 
 USES = ("both", "ident", "imit")
+PUSH_SEED = 7907
+"""Seed of the expert push recoveries' draws (the evaluation's is 0, the aggregation rounds' 7919 + round)."""
 
 
 @dataclass(frozen=True)
@@ -186,7 +189,7 @@ def rest_episodes(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, d
     return out
 
 
-def push_recoveries(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, seed: int = 7907) -> list[dict]:
+def push_recoveries(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, seed: int = PUSH_SEED) -> list[dict]:
     """Expert push recoveries (kind "recovery", applied torque = label): per training demo, the expert
     tracks its time-indexed reference through ``n_per_demo`` pushes drawn as the evaluation's
     (ScenarioConfig defaults, this ``seed``, 1 s past the demo), each episode from the push's end on

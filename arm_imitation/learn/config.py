@@ -113,7 +113,7 @@ class TrainSettings:
         choices=ALPHA_DYNAMICS,
     )
     rho_bound: float = option(
-        1.0, "M2: A_CL = γ·(Schur matrix), so ρ(A_CL) < γ per control period by construction (1: the paper's)"
+        0.97, "M2: A_CL = γ·(Schur matrix), so ρ(A_CL) < γ per control period by construction (1: the paper's)"
     )
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
