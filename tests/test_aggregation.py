@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from rollout_fixtures import demo_dir, m2_run
+from rollout_fixtures import ReplayPolicy, demo_dir, m2_run
 from train_fixtures import tiny_settings
 
 from arm_imitation.eval.diagnostics import failure_class
@@ -93,17 +93,6 @@ def test_recovery_episodes_apply_the_expert_label_and_enter_the_closed_loop_term
     assert b["cl"][0].sum() == sum(len(e["x"]) - 1 for e in rec)
 
 
-class _Replay:
-    """TorquePolicy applying a fixed torque sequence (T, 2), one row per control period."""
-
-    def __init__(self, tau):
-        self.tau, self.k = tau, 0
-
-    def act(self, q, qd):
-        self.k += 1
-        return self.tau[self.k - 1][None]
-
-
 def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
     from arm_imitation.eval.scenarios import ScenarioConfig, push_schedule
     from arm_imitation.learn.aggregation import PUSH_SEED, push_recoveries
@@ -121,7 +110,7 @@ def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
         assert len(e["x"]) == case.n_steps + round(1.0 / plant.control_period) - k
         assert np.abs(e["qd"][0] - case.qd[k]).max() > 1e-3  # the push moved the arm
         batch = RolloutBatch(("replay",), ("replay",), e["q"][:1], e["qd"][:1], len(e["x"]))
-        res = simulate(plant, _Replay(e["u"]), batch, EngineConfig(threads=1, lyapunov=False))
+        res = simulate(plant, ReplayPolicy(e["u"]), batch, EngineConfig(threads=1, lyapunov=False))
         assert np.allclose(res.q[0], e["q"], atol=1e-9) and np.allclose(res.qd[0], e["qd"], atol=1e-9)  # no push in it
     b = masked_batch(eps, Normalizer(policy.x_scale, policy.u_scale))
     assert b["cl"].sum() == sum(len(e["x"]) - 1 for e in eps) and b["labelled"].sum() == sum(len(e["x"]) for e in eps)
