@@ -114,6 +114,9 @@ def test_push_recoveries_are_the_experts_own_transitions_after_each_push():
         assert np.allclose(res.q[0], e["q"], atol=1e-9) and np.allclose(res.qd[0], e["qd"], atol=1e-9)  # no push in it
     b = masked_batch(eps, Normalizer(policy.x_scale, policy.u_scale))
     assert b["cl"].sum() == sum(len(e["x"]) - 1 for e in eps) and b["labelled"].sum() == sum(len(e["x"]) for e in eps)
+    short = push_recoveries(plant, sides, policy.state, n_per_demo=2, window=0.5)  # 0.5 s: 10 periods, 11 samples
+    assert [len(e["x"]) for e in short] == [min(11, len(e["x"])) for e in eps]
+    assert all(np.array_equal(a["x"], e["x"][: len(a["x"])]) for a, e in zip(short, eps))
 
 
 def test_failure_classes():

@@ -189,21 +189,26 @@ def rest_episodes(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, d
     return out
 
 
-def push_recoveries(plant, sides: list[TrainingSide], state_fn, n_per_demo: int, seed: int = PUSH_SEED) -> list[dict]:
+def push_recoveries(
+    plant, sides: list[TrainingSide], state_fn, n_per_demo: int, window: float | None = None, seed: int = PUSH_SEED
+) -> list[dict]:
     """Expert push recoveries (kind "recovery", applied torque = label): per training demo, the expert
     tracks its time-indexed reference through ``n_per_demo`` pushes drawn as the evaluation's
     (ScenarioConfig defaults, this ``seed``, 1 s past the demo), each episode from the push's end on
-    (the transitions while a push acts are not the arm's own and are left out)."""
+    for ``window`` s (None: to the rollout's end). The transitions while a push acts are not the
+    arm's own and are left out."""
     out = []
     sc = ScenarioConfig(n_pushes=n_per_demo, mismatch=(), extra_time=1.0, seed=seed)
     engine = EngineConfig(threads=1, lyapunov=False)
+    keep = None if window is None else int(round(window / plant.control_period)) + 1
     for side in sides:
         batch = build_batch(plant, side.case, ("pushes",), sc, "push-recovery")
         res = simulate(plant, TimeIndexedExpert(side.labeller), batch, engine)
         ends = {name: p.start_step + p.n_steps for name, p in zip(batch.names, batch.pushes)}
         for e in _episodes(res, state_fn, None, side.case.index, "recovery"):
             k = ends[e["name"]]
-            if len(e["x"]) - k >= 2:
-                cut = {key: (v[k:] if isinstance(v, np.ndarray) else v) for key, v in e.items()}
+            stop = None if keep is None else k + keep
+            if len(e["x"][k:stop]) >= 2:
+                cut = {key: (v[k:stop] if isinstance(v, np.ndarray) else v) for key, v in e.items()}
                 out.append({**cut, "u_expert": cut["u"].copy()})  # the expert's own clipped torque is the label
     return out

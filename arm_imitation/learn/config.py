@@ -118,9 +118,12 @@ class TrainSettings:
     rest_per_demo: int = option(0, "zero-torque episodes from rest states on each training demo (M2; 0: none)")
     rest_duration: float = option(0.5, "s, length of a zero-torque rest episode")
     push_episodes: int = option(
-        0,
+        2,
         "expert push recoveries per training demo: the expert's own return from a push of the evaluation's "
         "size (seeds disjoint from it), from the push's end on, as labelled episodes (0: none)",
+    )
+    push_window: float | None = option(
+        2.0, "s of each expert push recovery kept from the push's end ('none': to 1 s past the demo)"
     )
     rounds: int = option(
         2,
@@ -283,6 +286,7 @@ def _check_counts(s: TrainSettings) -> None:
     bad += [f"{n} >= 0" for n in at_least_zero if getattr(s, n) < 0]
     bad += [f"{n} in (0, 1]" for n in ("lr_final_ratio", "round_lr_ratio") if not 0 < getattr(s, n) <= 1]
     bad += ["rest_duration > 0"] if not s.rest_duration > 0 else []
+    bad += ["push_window > 0 or none"] if s.push_window is not None and not s.push_window > 0 else []
     bad += ["plant_jitter >= 0"] if not s.plant_jitter >= 0 else []
     bad += ["lead_tol >= 0"] if not s.lead_tol >= 0 else []
     bad += ["rho_bound in (0, 1]"] if not 0 < s.rho_bound <= 1 else []

@@ -102,7 +102,7 @@ class RoundsTrainer:
             return []
         from arm_imitation.learn.aggregation import push_recoveries
 
-        return push_recoveries(self.plant, self.sides, self._state_fn(), self.s.push_episodes)
+        return push_recoveries(self.plant, self.sides, self._state_fn(), self.s.push_episodes, self.s.push_window)
 
     def _state_fn(self):
         from arm_imitation.task.state import state_from_joints
