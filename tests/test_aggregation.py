@@ -192,7 +192,7 @@ def test_rounds_with_validation_and_the_evaluation_diagnostics(tmp_path, method)
         assert all(r["model_nse_state"] is not None for r in recs)
         u = np.asarray(cfg["model"]["alpha"]["u_max"]) * np.asarray(cfg["normalization"]["u_scale"])
         assert np.allclose(u, cfg["plant"]["torque_limits"])
-        assert max(max(r["max_torque_ratio"]) for r in recs) < 1.0  # bounded α: the arm never clips it
+        assert max(max(r["max_torque_ratio"]) for r in recs) <= 1.0 + 1e-12  # bounded α: never past the limit
         pc = check["plant_certificate"]
         assert 0 <= pc["decrease_fraction"] <= 1 and pc["n_samples"] > 100 and isinstance(pc["passed"], bool)
         from arm_imitation.eval.evaluate import load_run

@@ -9,8 +9,9 @@
 u_eq (E, n_u) is a buffer (not trained), set from data with ``set_u_eq``; it is the torque at x = 0.
 
 Bounded α (``u_max`` set): the map above gives a pre-activation w (torque units) and
-u = σ(w) = u_max ⊙ tanh(w / u_max), so |u| < u_max by construction and actuator clipping never
-changes the closed loop. The anchor becomes w_eq = σ⁻¹(u_eq), so α(0, 0) = u_eq still. Inverse:
+u = σ(w) = u_max ⊙ tanh(w / u_max), so |u| ≤ u_max by construction (strictly below it in exact
+arithmetic; float64 tanh rounds to 1 past |w / u_max| ≈ 19) and actuator clipping never changes the
+closed loop. The anchor becomes w_eq = σ⁻¹(u_eq), so α(0, 0) = u_eq still. Inverse:
 σ⁻¹(u) = u_max ⊙ atanh(clip(u / u_max, ±(1 − bound_margin))) (exact for |u| inside the margin; a label
 clipped at the limit maps to a finite w), then v = (w − offset(x)) ⊙ exp(−s(x)). Torch and numpy
 evaluate the same functions (:func:`coupling_scale_shift`, :func:`squash`, :func:`unsquash`, with the
