@@ -6,7 +6,7 @@ import pytest
 from rollout_fixtures import heldout_record, m2_run, table_plant
 
 from arm_imitation.errors import ConfigError
-from arm_imitation.eval.plant_check import PlantCheckConfig, linearise, one_period, plant_check
+from arm_imitation.eval.plant_check import PlantCheckConfig, goal_gains, linearise, one_period, plant_check
 from arm_imitation.sim.pd import JointPD
 from arm_imitation.sim.plant import Plant
 
@@ -52,6 +52,8 @@ def test_fd_linearisation_matches_analytic_map(kp, kd):
     assert out["rho_plant"] == pytest.approx(rho, abs=1e-8) and rho < 1 and out["passed"]
     assert out["goal_drift_mm"] == 0.0 and out["equilibrium_offset_mm"] == pytest.approx(0.0, abs=1e-9)
     assert out["rho_model"] is None
+    np.testing.assert_allclose(out["goal_stiffness"], kp, atol=1e-8)  # −∂τ/∂q of τ = −Kp e − Kd q̇
+    np.testing.assert_allclose(out["goal_damping"], kd, atol=1e-8)
 
 
 def test_zero_and_destabilising_feedback():
@@ -72,6 +74,23 @@ def test_equilibrium_offset_of_a_biased_controller():
     expected_mm = 1e3 * np.linalg.norm(plant.kin.fk(q_eq) - plant.goal_xy)
     assert out["equilibrium_offset_mm"] == pytest.approx(expected_mm, rel=1e-6)
     assert out["goal_drift_mm"] > 0
+
+
+def test_goal_gains_of_the_computed_torque_regulator():
+    """On the table (no in-plane gravity) τ = M(q) a + c(q, q̇) with a = kp (q* − q) − kd q̇ has
+    −∂τ/∂q = M(q*) kp and −∂τ/∂q̇ = M(q*) kd − D at (q*, 0): a(q*, 0) = 0, and c is quadratic in q̇
+    but for the joint damping D q̇ it cancels."""
+    from arm_imitation.learn.handover import GoalRegulator
+
+    plant = table_plant()
+    stiffness, damping = goal_gains(GoalRegulator(plant.rigid_arm(), plant.q_goal, 100.0, 20.0), plant.q_goal)
+    d = mujoco.MjData(plant.model)
+    d.qpos[:] = plant.q_goal
+    mujoco.mj_forward(plant.model, d)
+    M = np.zeros((2, 2))
+    mujoco.mj_fullM(plant.model, d, M)
+    np.testing.assert_allclose(stiffness, 100.0 * M, rtol=1e-6)
+    np.testing.assert_allclose(damping, 20.0 * M - np.diag(plant.model.dof_damping), rtol=1e-6)
 
 
 def test_real_checkpoint_plant_check():

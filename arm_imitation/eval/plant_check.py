@@ -6,7 +6,9 @@ x = [q, q̇] (rad, rad/s), is differentiated by central finite differences at th
 x* = [q_goal, 0]: J[:, j] = (F(x* + h e_j) − F(x* − h e_j)) / 2h, all 9 states in one lock-step batch.
 The check passes when ρ(J) < 1. It also reports how far the goal is from being an equilibrium
 (one-period drift) and the closed loop's actual fixed point (chord-Newton iteration with J) as an
-end-effector offset from the goal in mm.
+end-effector offset from the goal in mm, and the policy's own feedback gains at the goal,
+−∂τ/∂q (N·m/rad) and −∂τ/∂q̇ (N·m·s/rad), by central differences of its torque: how stiffly it holds
+the arm there, to set beside a demonstrator's (the computed-torque expert's is M(q_goal)·kp − ∂g/∂q).
 """
 
 from __future__ import annotations
@@ -56,6 +58,15 @@ def linearise(plant: Plant, policy: TorquePolicy, x0: np.ndarray, h: float = 1e-
     return J, F[0]
 
 
+def goal_gains(policy: TorquePolicy, q_goal: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """(−∂τ/∂q (2, 2) N·m/rad, −∂τ/∂q̇ (2, 2) N·m·s/rad) of the policy's torque at (q_goal, 0), by
+    central differences with step ``h`` (rad, rad/s); all 8 states in one batch."""
+    x = np.tile(np.concatenate([q_goal, np.zeros(2)]), (8, 1)) + np.vstack([h * np.eye(4), -h * np.eye(4)])
+    tau = np.asarray(policy.act(x[:, :2], x[:, 2:]), dtype=np.float64)
+    D = -(tau[:4] - tau[4:]).T / (2 * h)  # (2, 4): −∂τ/∂[q, q̇]
+    return D[:, :2], D[:, 2:]
+
+
 def _fixed_point(plant, policy, x, J, cfg: PlantCheckConfig) -> tuple[np.ndarray | None, float]:
     """Chord-Newton on F(x) − x = 0 with the goal's J, kept within ``cfg.max_offset`` of the start;
     (fixed point or None, final residual)."""
@@ -77,7 +88,8 @@ def _fixed_point(plant, policy, x, J, cfg: PlantCheckConfig) -> tuple[np.ndarray
 
 def plant_check(plant: Plant, policy: TorquePolicy, config: PlantCheckConfig = PlantCheckConfig()) -> dict:
     """JSON-ready result: rho_plant, eigenvalues, J, rho_model (ρ(A_CL) from the certificate, or None),
-    passed (ρ_plant < 1), goal drift over one period, and the actual equilibrium's offset (mm)."""
+    passed (ρ_plant < 1), goal drift over one period, the actual equilibrium's offset (mm) and the
+    policy's gains at the goal (:func:`goal_gains`)."""
     x_goal = np.concatenate([plant.q_goal, np.zeros(2)])
     J, F0 = linearise(plant, policy, x_goal, config.h)
     if not np.all(np.isfinite(J)):
@@ -93,6 +105,7 @@ def plant_check(plant: Plant, policy: TorquePolicy, config: PlantCheckConfig = P
     drift_mm = 1e3 * float(np.linalg.norm(plant.kin.fk(F0[:2]) - plant.goal_xy))
     offset = None if x_eq is None else 1e3 * float(np.linalg.norm(plant.kin.fk(x_eq[:2]) - plant.goal_xy))
     order = np.argsort(-np.abs(eig))
+    stiffness, damping = goal_gains(policy, np.asarray(plant.q_goal, dtype=np.float64), config.h)
     return {
         "rho_plant": rho,
         "eigenvalues": [[float(e.real), float(e.imag)] for e in eig[order]],
@@ -104,6 +117,8 @@ def plant_check(plant: Plant, policy: TorquePolicy, config: PlantCheckConfig = P
         "equilibrium_offset_mm": offset,
         "equilibrium": None if x_eq is None else x_eq.tolist(),
         "equilibrium_residual": residual if np.isfinite(residual) else None,
+        "goal_stiffness": stiffness.tolist(),
+        "goal_damping": damping.tolist(),
         "fd_step": config.h,
         "control_period": plant.control_period,
     }

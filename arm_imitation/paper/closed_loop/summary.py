@@ -81,6 +81,7 @@ def summarize_metrics(metrics: dict) -> dict:
             "rho_model": check.get("rho_model"),
             "passed": bool(check.get("passed")),
             "equilibrium_offset_mm": check.get("equilibrium_offset_mm"),
+            "goal_stiffness": check.get("goal_stiffness"),
         },
         "plant_certificate": None
         if cert is None
