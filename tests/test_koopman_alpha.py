@@ -54,6 +54,19 @@ def test_goal_torque_and_bounds(variant):
         assert a.scale_shift(x0)[0].abs().max() < 1e-15  # s(0) = 0: no room for the scale gauge
 
 
+@pytest.mark.parametrize("variant", VARIANTS, ids=str)
+def test_anchor_follows_u_eq(variant):
+    """w_eq is recomputed whenever u_eq changed (set_u_eq, a loaded state dict), else reused."""
+    a, b = _alpha(variant), _alpha(variant, seed=5)
+    first = a.w_eq()
+    assert a.w_eq() is first
+    a.set_u_eq(torch.tensor([0.7, 2.0], dtype=torch.float64))
+    assert torch.equal(a.w_eq(), a.stage.anchor(a.u_eq, torch)) and not torch.equal(a.w_eq(), first)
+    b.set_u_eq(torch.tensor([-1.0, 0.5], dtype=torch.float64))
+    a.load_state_dict(b.state_dict())
+    assert torch.equal(a.w_eq(), b.w_eq())
+
+
 def test_alpha_jacobians_match_finite_differences():
     a = _alpha(dict(kind="coupling"), E=2)
     g = torch.Generator().manual_seed(5)

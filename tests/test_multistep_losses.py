@@ -199,6 +199,39 @@ def test_one_step_masked_loss_is_the_paper_loss_and_the_label_mask_changes_only_
     assert {"sl_ms", "se_ms"} <= set(multi) and not {"sl_dyn", "se"} & set(multi)
 
 
+def test_a_decoder_at_the_exact_left_inverse_is_left_off_the_graph_with_the_same_gradients():
+    """A learned decoder started as the exact left inverse of φ reconstructs exactly (re = 0), so re's
+    gradient is exactly 0: loss_terms returns it off the graph, the decoder gets no gradient, and every
+    other parameter's gradient is bitwise that of the loss with re on the graph. A random decoder's re
+    stays on the graph."""
+    from arm_imitation.learn.policies.m2 import init_decoder_as_projection
+
+    model, losses = _model(), StepLosses("both", "both")
+    b = to_torch(masked_batch(_episodes(np.random.default_rng(6)), NORM, BatchConfig(cl_windows=(2, 5))), 2)
+    random_re = loss_terms(model, b, losses)["re"]
+    assert random_re.requires_grad and bool((random_re > 0).all())
+    assert init_decoder_as_projection(model)
+    c = model.config.c3 * model.config.alpha_rec
+
+    def grads(on_graph: bool) -> dict:
+        model.zero_grad(set_to_none=True)
+        t = loss_terms(model, b, losses)
+        total = t["total"].sum()
+        if on_graph:
+            err = ((b["X"] - model.decode(model.encode(b["X"]))) ** 2).sum(-1)
+            total = total + c * (err * b["mask"]).sum()
+        total.backward()
+        assert not t["re"].requires_grad and torch.equal(t["re"], torch.zeros(2, dtype=torch.float64))
+        return {k: p.grad for k, p in model.named_parameters()}
+
+    off, on = grads(False), grads(True)
+    for k, g in on.items():
+        if k.startswith("decoder."):
+            assert off[k] is None and torch.equal(g, torch.zeros_like(g)), k
+        else:
+            assert torch.equal(off[k], g), k
+
+
 def test_round_schedule_is_a_cosine_per_round():
     from arm_imitation.learn.config import TrainSettings
     from arm_imitation.learn.rounds import round_schedule

@@ -202,6 +202,7 @@ class Alpha(nn.Module):
         if config.dynamics is not None and (n_x, n_u) != (4, 2):
             raise ConfigError(f"a computed-torque α needs n_x = 4, n_u = 2 (the arm's joints), got {n_x}, {n_u}")
         self.net, self.stage = None, OutputStage(config)
+        self._anchor: tuple[torch.Tensor, torch.Tensor] | None = None  # (u_eq, w_eq) of the last w_eq()
         if config.kind == "coupling":
             self.net = BatchedMLP(n_models, [n_x, *config.hidden, 2 * n_u], config.activation, generators=generators)
 
@@ -216,8 +217,13 @@ class Alpha(nn.Module):
 
     def w_eq(self) -> torch.Tensor:
         """Pre-activation anchor (E, n_u): u_eq, σ⁻¹(u_eq) for a bounded α, the holding acceleration
-        for a computed-torque α."""
-        return self.stage.anchor(self.u_eq, torch)
+        for a computed-torque α. A function of the buffer u_eq alone, recomputed only when u_eq has
+        changed (set_u_eq, a loaded state dict) since the last call."""
+        last = self._anchor
+        if last is None or not torch.equal(last[0], self.u_eq):
+            u_eq = self.u_eq.clone()  # the key, and the anchor's input (which it may return as is)
+            self._anchor = last = (u_eq, self.stage.anchor(u_eq, torch))
+        return last[1]
 
     def scale_shift(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(s(x), offset(x)) each (E, ..., n_u) so that u = σ(v ⊙ exp(s) + offset)."""

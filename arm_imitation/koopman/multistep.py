@@ -106,6 +106,14 @@ def _step_terms(model, b: dict, Z, V, losses: StepLosses) -> dict[str, torch.Ten
     return t
 
 
+def _reconstruction(model, X: torch.Tensor, Z: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(E,) re = mean over ``mask`` of |x̃ − φ_L(z̃)|². Where it is exactly 0 (a learned decoder at its
+    start, the exact left inverse of φ, which no other term moves) its gradient is exactly 0 too: the
+    term is then returned off the graph, so the backward pass skips the decoder."""
+    re = _mean(((X - model.decode(Z)) ** 2).sum(-1), mask)
+    return re.detach() if bool((re == 0).all()) else re
+
+
 def loss_terms(model, b: dict, losses: StepLosses = StepLosses()) -> dict[str, torch.Tensor]:
     """Per-model terms (E,) of an M2 ``model`` on a masked batch ``b`` (see the module docstring):
     X (E, 1, T, n_x), U / U_label (E, 1, T, m), mask / ident / cl / labelled (E, 1, T) bool, windows."""
@@ -118,7 +126,7 @@ def loss_terms(model, b: dict, losses: StepLosses = StepLosses()) -> dict[str, t
     KZ = apply_matrix(K, Z)
     t = _step_terms(model, b, Z, V, losses)
     t["sl_imit"] = _mean(((VL - KZ) ** 2).sum(-1), lab)
-    t["re"] = _mean(((X - model.decode(Z)) ** 2).sum(-1), b["mask"])
+    t["re"] = _reconstruction(model, X, Z, b["mask"])
     t["u_imit"] = _mean(((b["U_label"] - model.alpha.apply_scale_shift(X, s, off, KZ)) ** 2).sum(-1), lab)
     weights = {
         "se": c.c1,
