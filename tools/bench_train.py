@@ -1,10 +1,10 @@
-"""Benchmark: time to train one shape with M2 (default settings, early stopping) on T threads.
+"""Benchmark: time to train one shape with M2 (train-policy's default settings) on T threads.
 
 Prints iterations, training wall time, ms/iteration, the final loss, and the iteration/time at which
 the loss first came within 5 % / 1 % of its final value. The machine's cores may be shared: the
 figures are wall-clock and noisy.
 
-    python tools/bench_train.py [--demos DIR/<Shape>] [--threads 2] [--max-iters 3000] [extra train options]
+    python tools/bench_train.py [--demos DIR/<Shape>] [--threads 1] [--max-iters N]
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ def first_within(history: list[dict], frac: float) -> int:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--demos", type=Path, help="DIR/<Shape> (default: record Angle with record-demos defaults)")
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--max-iters", type=int, default=3000)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--max-iters", type=int, help="iterations of the first fit (default: train-policy's)")
     p.add_argument("--decoder", default="learned", choices=("learned", "projection"))
     p.add_argument("--alpha", default="coupling", choices=("coupling", "linear"))
     p.add_argument("--method", default="m2", choices=("m2", "bc"))

@@ -62,7 +62,7 @@ class TrainSettings:
     min_delta: float = option(1e-3, "relative improvement of the best loss that resets the patience")
     warmup: int = option(100, "iterations of linear lr warm-up")
     seed: int = option(0, "seed of the model's initial parameters")
-    threads: int = option(1, "torch threads (bitwise determinism needs the same value)")
+    threads: int = option(1, "torch and BLAS threads (bitwise determinism needs the same value)")
     out: Path | None = option(None, "run directory (default runs/<shape>_<method>[_<alpha>]_s<seed>)")
     progress: bool = option(True, "show a progress bar")
     plots: bool = option(True, "draw the loss curves into loss.png")

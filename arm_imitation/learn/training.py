@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import torch
+from threadpoolctl import threadpool_limits
 
 from arm_imitation import __version__
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
@@ -121,13 +122,21 @@ def train(
     settings: TrainSettings, resume: bool = False, overwrite: bool = False, flag: StopFlag | None = None
 ) -> tuple[int, dict]:
     """Train per ``settings``; returns (exit code, metrics). Raises ArmImitationError on bad input,
-    OutputError when the output folder cannot be used, TrainingDivergedError (nothing written)."""
+    OutputError when the output folder cannot be used, TrainingDivergedError (nothing written).
+    torch and numpy's BLAS both run on ``settings.threads`` threads, so a run's bits depend on that
+    value and not on the environment (OMP_NUM_THREADS, a Ray worker's)."""
     t0 = time.perf_counter()
     if resume and overwrite:
         raise ConfigError("--resume and --overwrite exclude each other")
     check_resumable(settings, resume)
     check_output_dir(settings.out if settings.out is not None else RUNS_ROOT)  # before any work
     torch.set_num_threads(settings.threads)
+    with threadpool_limits(limits=settings.threads, user_api="blas"):
+        return _load_and_train(settings, resume, overwrite, flag, t0)
+
+
+def _load_and_train(settings: TrainSettings, resume: bool, overwrite: bool, flag, t0: float):
+    """:func:`train` after its checks: split, load, then fit into a new, resumed or replaced run folder."""
     test, validation = split_demos(settings) if settings.val_demo is not None else (settings.holdout, ())
     holdout = settings.holdout if not validation else tuple(sorted({*test, *validation}))
     data = load_dataset(settings.demo_dir, DatasetConfig(state=settings.state, holdout=holdout))
