@@ -146,6 +146,11 @@ def test_quick_smoke_writes_results_table_and_figures(local_ray, tmp_path, capsy
     assert finished_training(settings)["status"] == fewer[2]["status"]
     assert finished_training(dataclasses.replace(settings, seed=7)) is None  # other settings: train
     assert finished_training(dataclasses.replace(settings, out=tmp_path / "none")) is None
+    metrics_file = Path(settings.out) / "metrics.json"  # a run trained by other source code: train
+    kept = metrics_file.read_text()
+    metrics_file.write_text(json.dumps({**json.loads(kept), "source": "0" * 64}))
+    assert finished_training(settings) is None
+    metrics_file.write_text(kept)
     # Ray tasks (a fresh work folder) give the same numbers as the serial path of the command above
     via_ray = tmp_path / "ray"
     argv = ["--quick", "--methods", "m2_coupling", "bc", "--workers", "2", "--no-plots", "--no-progress"]

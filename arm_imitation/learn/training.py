@@ -22,7 +22,6 @@ from pathlib import Path
 import torch
 from threadpoolctl import threadpool_limits
 
-from arm_imitation import __version__
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
 from arm_imitation.errors import CheckpointError, ConfigError
 from arm_imitation.koopman.fit import LoopState, run
@@ -40,6 +39,7 @@ from arm_imitation.learn.metrics import certificate_json, imitation_metrics
 from arm_imitation.learn.run_config import make_run_config, resume_key
 from arm_imitation.learn.validation import split_demos
 from arm_imitation.paths import check_output_dir, check_slug, inside
+from arm_imitation.provenance import code_identity
 from arm_imitation.rundir import RunCommit
 from arm_imitation.settings import settings_to_dict
 
@@ -83,7 +83,7 @@ def _write_outputs(out: Path, config: dict, model, data, state: LoopState, timin
         "final_loss": state.history[-1] if state.history else None,
         "loss_history": state.history,
         "imitation": imitation_metrics(policy, data),
-        "version": __version__,
+        **code_identity(),
     }
     atomic_write_json(out / "metrics.json", metrics)
     return metrics
@@ -102,8 +102,9 @@ def _resume(out: Path, config: dict, model, opt) -> tuple[LoopState, dict]:
 
 def finished_training(settings: TrainSettings) -> dict | None:
     """The training metrics (metrics.json) of the run folder ``settings.out`` when it holds a finished
-    (not interrupted) training of this package version with exactly ``settings`` on the demo files now
-    in ``settings.demo_dir``; None otherwise. A sweep whose evaluation alone changed reuses such a run."""
+    (not interrupted) training by this code (package version and source digest) with exactly
+    ``settings`` on the demo files now in ``settings.demo_dir``; None otherwise. A sweep whose
+    evaluation settings alone changed reuses such a run."""
     run = Path(settings.out)
     try:
         stored = json.loads((run / "settings.json").read_text())
@@ -113,7 +114,8 @@ def finished_training(settings: TrainSettings) -> dict | None:
         return None
     resolved = dataclasses.replace(settings, demo_dir=Path(settings.demo_dir).resolve())
     files = {f["name"]: f["sha256"] for f in config.get("data", {}).get("files", [])}
-    same = stored == json.loads(json.dumps(settings_to_dict(resolved))) and metrics.get("version") == __version__
+    same = stored == json.loads(json.dumps(settings_to_dict(resolved)))
+    same = same and all(metrics.get(k) == v for k, v in code_identity().items())
     same = same and files == {f["name"]: f["sha256"] for f in file_hashes(settings.demo_dir)[0]}
     return metrics if same and metrics.get("status") not in (None, "interrupted") else None
 

@@ -16,14 +16,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-from arm_imitation import __version__
 from arm_imitation.atomic import atomic_write_bytes, atomic_write_json
+from arm_imitation.provenance import code_identity
 from arm_imitation.sweep.runner import Outcome
 
 
 def job_key(config: Any, data: str = "") -> str:
-    """Hex SHA-256 of the canonical JSON of ``config`` (JSON-ready), the data hash and the package version."""
-    text = json.dumps({"config": config, "data": data, "version": __version__}, sort_keys=True, default=str)
+    """Hex SHA-256 of the canonical JSON of ``config`` (JSON-ready), the data hash and the code
+    (:func:`arm_imitation.provenance.code_identity`: the package version and its source's digest)."""
+    text = json.dumps({"config": config, "data": data, **code_identity()}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

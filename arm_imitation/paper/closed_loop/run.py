@@ -13,10 +13,11 @@ table.md (per shape × variant × method: median nominal nse_task and converged 
 plus an overall block with medians and 95 % bootstrap CIs over shapes/seeds/folds),
 fig4c_closed_loop_nse.png (boxplot of nominal NSE per method, clipped at 1, outlier counts
 annotated) and fig5_trajectories.png (end-effector paths from perturbed starts for M2 and BC on one
-shape). Jobs already done in --work (same configuration, same data, same package version) are
-reused; a job whose training settings match a finished run already in its run folder (same demo
-files, same package version) is only evaluated again, so a change to the evaluation alone does not
-retrain (the record says ``training_reused``). Failed jobs are listed with their tracebacks.
+shape). Jobs already done in --work (same configuration, same data, same code: the package version
+and the digest of its source) are reused; a job whose training settings match a finished run
+already in its run folder (same demo files, same code) is only evaluated again, so a change to the
+evaluation settings alone does not retrain (the record says ``training_reused``). Any change to the
+package's source runs everything again. Failed jobs are listed with their tracebacks.
 """
 
 from __future__ import annotations
