@@ -49,22 +49,27 @@ def one_period(plant: Plant, policy: TorquePolicy, x: np.ndarray, threads: int =
     return np.concatenate([res.q[:, 1], res.qd[:, 1]], axis=1)
 
 
+def _central_jacobian(f, x0: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(∂f/∂x (m, n), f(x0) (m,)) by central differences with step ``h`` around x0 (n,), for a map
+    ``f`` of a batch of states (B, n) -> (B, m), evaluated once on x0 and its 2n neighbours."""
+    x0 = np.asarray(x0, dtype=np.float64)
+    n = x0.size
+    E = h * np.eye(n)
+    F = np.asarray(f(np.vstack([x0, x0 + E, x0 - E])), dtype=np.float64)
+    return (F[1 : n + 1] - F[n + 1 :]).T / (2 * h), F[0]
+
+
 def linearise(plant: Plant, policy: TorquePolicy, x0: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(J (4, 4), F(x0) (4,)) by central differences around x0 (4,)."""
-    x0 = np.asarray(x0, dtype=np.float64)
-    E = h * np.eye(4)
-    F = one_period(plant, policy, np.vstack([x0, x0 + E, x0 - E]))
-    J = (F[1:5] - F[5:9]).T / (2 * h)
-    return J, F[0]
+    return _central_jacobian(lambda x: one_period(plant, policy, x), x0, h)
 
 
 def goal_gains(policy: TorquePolicy, q_goal: np.ndarray, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(−∂τ/∂q (2, 2) N·m/rad, −∂τ/∂q̇ (2, 2) N·m·s/rad) of the policy's torque at (q_goal, 0), by
-    central differences with step ``h`` (rad, rad/s); all 8 states in one batch."""
-    x = np.tile(np.concatenate([q_goal, np.zeros(2)]), (8, 1)) + np.vstack([h * np.eye(4), -h * np.eye(4)])
-    tau = np.asarray(policy.act(x[:, :2], x[:, 2:]), dtype=np.float64)
-    D = -(tau[:4] - tau[4:]).T / (2 * h)  # (2, 4): −∂τ/∂[q, q̇]
-    return D[:, :2], D[:, 2:]
+    central differences with step ``h`` (rad, rad/s)."""
+    x_goal = np.concatenate([np.asarray(q_goal, dtype=np.float64), np.zeros(2)])
+    D, _ = _central_jacobian(lambda x: policy.act(x[:, :2], x[:, 2:]), x_goal, h)  # (2, 4): ∂τ/∂[q, q̇]
+    return -D[:, :2], -D[:, 2:]
 
 
 def _fixed_point(plant, policy, x, J, cfg: PlantCheckConfig) -> tuple[np.ndarray | None, float]:
@@ -105,7 +110,7 @@ def plant_check(plant: Plant, policy: TorquePolicy, config: PlantCheckConfig = P
     drift_mm = 1e3 * float(np.linalg.norm(plant.kin.fk(F0[:2]) - plant.goal_xy))
     offset = None if x_eq is None else 1e3 * float(np.linalg.norm(plant.kin.fk(x_eq[:2]) - plant.goal_xy))
     order = np.argsort(-np.abs(eig))
-    stiffness, damping = goal_gains(policy, np.asarray(plant.q_goal, dtype=np.float64), config.h)
+    stiffness, damping = goal_gains(policy, plant.q_goal, config.h)
     return {
         "rho_plant": rho,
         "eigenvalues": [[float(e.real), float(e.imag)] for e in eig[order]],
